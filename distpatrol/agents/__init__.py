@@ -1,0 +1,1 @@
+"""How the fleet chooses actions: learned Q-policies and planner baselines."""

@@ -1,0 +1,148 @@
+"""The `distpatrol` command line: simulate, config, render and bench subcommands."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from datetime import datetime
+from pathlib import Path
+
+from distpatrol.config.errors import ConfigError
+
+OVERRIDES_HELP = "dotted KEY=VALUE overrides, e.g. env.n_agents=6 env.benchmark=algae_bloom (see `distpatrol config describe`)"
+
+
+def _formatter(prog: str) -> argparse.HelpFormatter:
+    return argparse.ArgumentDefaultsHelpFormatter(prog, max_help_position=32)
+
+
+def _add_config_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", type=Path, default=None, help="YAML config file (e.g. configs/local.yaml); none means the defaults")
+    p.add_argument("overrides", nargs="*", default=[], help=OVERRIDES_HELP)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with every subcommand."""
+    parser = argparse.ArgumentParser(
+        prog="distpatrol",
+        description="Distributed actor-learner training and simulation for lake-patrolling ASV fleets.",
+        formatter_class=_formatter,
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    sim = sub.add_parser("simulate", help="run episodes with a random safe fleet and draw them", formatter_class=_formatter)
+    _add_config_args(sim)
+    sim.add_argument("-o", "--out", type=Path, default=None, help="output folder (default: <run.out_dir>/<run.name>/<timestamp>)")
+    sim.set_defaults(func=_cmd_simulate)
+
+    cfg = sub.add_parser("config", help="inspect configurations", formatter_class=_formatter)
+    cfg_sub = cfg.add_subparsers(dest="config_command", required=True, metavar="ACTION")
+    show = cfg_sub.add_parser("show", help="print the resolved config as YAML", formatter_class=_formatter)
+    _add_config_args(show)
+    show.set_defaults(func=_cmd_config_show)
+    describe = cfg_sub.add_parser("describe", help="list every key with its type, default and meaning", formatter_class=_formatter)
+    describe.set_defaults(func=_cmd_config_describe)
+
+    render = sub.add_parser("render", help="draw pictures", formatter_class=_formatter)
+    render_sub = render.add_subparsers(dest="render_command", required=True, metavar="WHAT")
+    rb = render_sub.add_parser("benchmark", help="draw a ground-truth field (a strip of frames when dynamic)", formatter_class=_formatter)
+    rb.add_argument("--benchmark", choices=("shekel", "algae_bloom"), default="algae_bloom", help="ground truth")
+    rb.add_argument("--seed", type=int, default=0, help="episode seed")
+    rb.add_argument("--map", default="ypacarai_south", help="lake map name or path")
+    rb.add_argument("--dynamic", action="store_true", help="draw the evolving field as a strip of frames")
+    rb.add_argument("--frames", type=int, default=6, help="frames in a dynamic strip")
+    rb.add_argument("--every", type=int, default=40, help="env steps between dynamic frames")
+    rb.add_argument("-o", "--out", type=Path, default=Path("benchmark.png"), help="PNG to write")
+    rb.set_defaults(func=_cmd_render_benchmark)
+
+    bench = sub.add_parser("bench", help="throughput benchmarks (last line: one JSON object)", formatter_class=_formatter)
+    bench_sub = bench.add_subparsers(dest="bench_command", required=True, metavar="TARGET")
+    be = bench_sub.add_parser("env", help="VecPatrolEnv agent-steps/s with a random safe fleet", formatter_class=_formatter)
+    _add_config_args(be)
+    be.add_argument("--steps", type=int, default=1500, help="vectorized steps to time")
+    be.add_argument("--json", action="store_true", help="print only the JSON object")
+    be.set_defaults(func=_cmd_bench_env)
+    return parser
+
+
+def _load(args: argparse.Namespace):
+    from distpatrol.config.load import load_config
+    from distpatrol.config.schema import ExperimentConfig
+
+    return load_config(ExperimentConfig, args.config, args.overrides)
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from distpatrol.launch.simulate import simulate
+
+    cfg = _load(args)
+    out = args.out or Path(cfg.run.out_dir) / cfg.run.name / datetime.now().strftime("%Y%m%d-%H%M%S")
+    print(f"[simulate] {cfg.simulate.episodes} episodes on {cfg.env.map} ({cfg.env.benchmark}), writing {out}", file=sys.stderr)
+    summary = simulate(cfg, out)
+    print(
+        f"score {summary['score']['mean']:.3f} ± {summary['score']['ci95']:.3f}   "
+        f"coverage {summary['coverage']['mean']:.1%}   R2 {summary['r2']['mean']:.3f}   "
+        f"{summary['agent_steps_per_s']:,.0f} agent-steps/s"
+    )
+    for name, path in summary["files"].items():
+        print(f"  {name:9s} {path}")
+    return 0
+
+
+def _cmd_config_show(args: argparse.Namespace) -> int:
+    from distpatrol.config.load import dump_config
+
+    sys.stdout.write(dump_config(_load(args)))
+    return 0
+
+
+def _cmd_config_describe(args: argparse.Namespace) -> int:
+    from distpatrol.config.docs import describe
+    from distpatrol.config.schema import ExperimentConfig
+
+    print(describe(ExperimentConfig))
+    return 0
+
+
+def _cmd_render_benchmark(args: argparse.Namespace) -> int:
+    from distpatrol.maps import load_lake
+    from distpatrol.viz.benchmark import benchmark_frames, render_benchmark
+
+    lake = load_lake(args.map)
+    frames = benchmark_frames(args.benchmark, lake.mask, args.seed, dynamic=args.dynamic, n_frames=args.frames, every=args.every)
+    kind = "dynamic" if args.dynamic else "static"
+    path = render_benchmark(frames, lake.mask, args.out, title=f"{args.benchmark} ({kind}), seed {args.seed}, {lake.name}")
+    print(path)
+    return 0
+
+
+def _cmd_bench_env(args: argparse.Namespace) -> int:
+    from distpatrol.bench.env import bench_env
+
+    cfg = _load(args)
+    result = bench_env(cfg.env, steps=args.steps, seed=cfg.run.seed)
+    if not args.json:
+        grid = result["paper_grid"]
+        print(f"default map {result['map']}: {result['agent_steps_per_s']:,.0f} agent-steps/s ({result['step_ms']} ms/step)")
+        if isinstance(grid, dict):
+            print(f"authors' grid: {grid['agent_steps_per_s']:,.0f} agent-steps/s ({grid['step_ms']} ms/step)")
+    print(json.dumps(result))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the `distpatrol` console script."""
+    from distpatrol.env.fleet import FleetPlacementError
+    from distpatrol.maps import MapError
+
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ConfigError, MapError, FleetPlacementError) as err:
+        print(f"distpatrol: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

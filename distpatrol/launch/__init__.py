@@ -1,0 +1,1 @@
+"""Composition root: builds environments and roles from a config."""

@@ -1,0 +1,1 @@
+"""Estimators of the importance map from the samples taken so far."""

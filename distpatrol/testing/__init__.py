@@ -1,0 +1,1 @@
+"""Test support shipped with the package: small environments and naive reference computations."""
