@@ -46,13 +46,14 @@ class AlgaeBloomGroundTruth(GridGroundTruth):
     Velocity of a particle (cells per unit time) = wind_weight * v_w + current_weight * v_c + random_weight * v_r
     + shore push, where v_w is the lake's wind (speed in WIND_SPEED, random direction, veering slowly), v_c a
     rotation about a jittered water centroid (speed in CURRENT_SPIN, solid body inside CURRENT_CORE), v_r a
-    standard normal vector drawn anew per particle and tick (diffusion), and the shore push ``shore_force``
-    points into the water on water cells next to land. With the defaults, 200 ticks of dt = 0.05 (10 time
-    units) move a bloom 2-10 cells with the wind plus up to 5 along the current, and spread it by ~1.4 cells
-    per axis. A move that would still end on land or off the grid is rejected (the particle keeps its cell)
-    and counted in ``rejected_moves``; no particle is ever removed. The field is the per-cell particle count,
-    blurred by ``blur_sigma`` cells and normalised to [0, 1] over the water. Each reset runs a random number of
-    warm-up ticks in ``warmup_steps``; a static lake then stays frozen, a dynamic one moves once per ``step()``.
+    uniform vector in [-sqrt(3), sqrt(3))^2 (unit variance per axis) drawn anew per particle and tick
+    (diffusion), and the shore push ``shore_force`` points into the water on water cells next to land. With
+    the defaults, 200 ticks of dt = 0.05 (10 time units) move a bloom 2-10 cells with the wind plus up to 5
+    along the current, and spread it by ~1.4 cells per axis. A move that would still end on land is rejected
+    (the particle keeps its place; the grid's edge acts as a wall) and counted in ``rejected_moves``; no
+    particle is ever removed. The field is the per-cell particle count, blurred by ``blur_sigma`` cells and
+    normalised to [0, 1] over the water. Each reset runs a random number of warm-up ticks in
+    ``warmup_steps``; a static lake then stays frozen, a dynamic one moves once per ``step()``.
     """
 
     def __init__(
@@ -89,14 +90,17 @@ class AlgaeBloomGroundTruth(GridGroundTruth):
         self.blur_sigma = float(blur_sigma)
         self._water = self.mask.ravel()
         self._water_cells = np.argwhere(self.mask)
-        self._push = shore_push(self.mask, float(shore_force))
-        self._wind = np.zeros((self.batch, 2))
+        self._push = (self.dt * shore_push(self.mask, float(shore_force))).T.astype(np.float32)
+        self._upper = np.nextafter(np.array(self.shape, dtype=np.float32), 0)[:, None]
+        self._noise_scale = np.float32(2.0 * np.sqrt(3.0) * self.dt * self.random_weight)
+        self._wind = np.zeros((2, self.batch))
         self._wind_speed = np.zeros(self.batch)
-        self._centre = np.zeros((self.batch, 2))
+        self._centre = np.zeros((2, self.batch))
         self._spin = np.zeros(self.batch)
         self._blooms = np.zeros(self.batch, dtype=np.int64)
         self._rejected = np.zeros(self.batch, dtype=np.int64)
-        self._assemble([np.zeros((0, 2))] * self.batch, [np.zeros(0, dtype=np.int64)] * self.batch)
+        empty = np.zeros((2, 0), dtype=np.float32)
+        self._assemble([empty] * self.batch, [np.zeros(0, dtype=np.intp)] * self.batch)
 
     @property
     def bloom_counts(self) -> np.ndarray:
@@ -115,13 +119,14 @@ class AlgaeBloomGroundTruth(GridGroundTruth):
 
     def particles(self, b: int) -> np.ndarray:
         """Return the (n_b, 2) float (row, col) positions of lake ``b``'s particles, in cells."""
-        return self._pos[self._offsets[b] : self._offsets[b + 1]].copy()
+        return self._pos[:, self._offsets[b] : self._offsets[b + 1]].T.copy()
 
     def reset(self, index: np.ndarray, seeds: np.ndarray) -> None:
         """Seed blooms, wind and current of lakes ``index`` from ``seeds``, then run their warm-up ticks."""
         index, _ = self._check_reset(index, seeds)
-        positions = [self.particles(b) for b in range(self.batch)]
-        cells = [self._cell[self._offsets[b] : self._offsets[b + 1]] for b in range(self.batch)]
+        spans = [slice(self._offsets[b], self._offsets[b + 1]) for b in range(self.batch)]
+        positions = [self._pos[:, span] for span in spans]
+        cells = [self._cell[span] for span in spans]
         for b in index:
             positions[b], cells[b] = self._seed_lake(b)
         self._assemble(positions, cells)
@@ -132,12 +137,15 @@ class AlgaeBloomGroundTruth(GridGroundTruth):
         self._require_reset()
         if not self.dynamic:
             return
-        draws = np.concatenate([rng.standard_normal((n + 1, 2)) for rng, n in zip(self._rngs, self._counts)])
-        self._wind = self._veer(self._wind, self._wind_speed, draws[self._wind_rows])
-        self._pos, self._cell, rejected = self._advance(
-            self._pos, self._cell, self._lake, self._wind, self._centre, self._spin, draws[self._particle_rows]
+        draws = np.concatenate(
+            [rng.random((2, n + 1), dtype=np.float32) for rng, n in zip(self._rngs, self._counts)], axis=1
         )
-        self._rejected += np.bincount(self._lake[rejected], minlength=self.batch)
+        self._wind = self._veer(self._wind, self._wind_speed, draws[:, self._wind_cols])
+        drift = np.take(self._drift(self._wind), self._lake, axis=1)
+        noise = np.take(draws, self._particle_cols, axis=1)
+        self._pos, self._cell, on_water = self._advance(self._pos, self._cell, drift, self._pivot, self._gain, noise)
+        if not on_water.all():
+            self._rejected += np.bincount(self._lake[~on_water], minlength=self.batch)
         self._rasterise()
 
     def _seed_lake(self, b: int) -> tuple[np.ndarray, np.ndarray]:
@@ -146,92 +154,98 @@ class AlgaeBloomGroundTruth(GridGroundTruth):
         n_blooms = min(int(rng.integers(1, self.max_blooms + 1)), len(self._water_cells))
         sites = self._water_cells[rng.choice(len(self._water_cells), n_blooms, replace=False)] + 0.5
         sizes = rng.integers(self.particles_per_bloom[0], self.particles_per_bloom[1] + 1, n_blooms)
-        spread = np.repeat(rng.uniform(*BLOOM_SIGMA, n_blooms), sizes)[:, None]
-        origin = np.repeat(sites, sizes, axis=0)
-        pos = origin + spread * rng.standard_normal(origin.shape)
+        spread = np.repeat(rng.uniform(*BLOOM_SIGMA, n_blooms), sizes)
+        origin = np.repeat(sites.T, sizes, axis=1)
+        pos = (origin + spread * rng.standard_normal(origin.shape)).astype(np.float32)
         for _ in range(PLACEMENT_TRIES):
-            off = ~self._on_water(pos)[0]
+            off = ~self._on_water(pos)
             if not off.any():
                 break
-            pos[off] = origin[off] + spread[off] * rng.standard_normal((int(off.sum()), 2))
-        off = ~self._on_water(pos)[0]
-        pos[off] = origin[off]
+            pos[:, off] = origin[:, off] + spread[off] * rng.standard_normal((2, int(off.sum())))
+        off = ~self._on_water(pos)
+        pos[:, off] = origin[:, off]
         angle = rng.uniform(0.0, 2.0 * np.pi)
         self._wind_speed[b] = rng.uniform(*WIND_SPEED)
-        self._wind[b] = self._wind_speed[b] * np.array([np.cos(angle), np.sin(angle)])
-        self._centre[b] = self._water_cells.mean(axis=0) + 0.5 + CURRENT_JITTER * np.array(self.shape) * rng.normal(size=2)
+        self._wind[:, b] = self._wind_speed[b] * np.array([np.cos(angle), np.sin(angle)])
+        jitter = CURRENT_JITTER * np.array(self.shape) * rng.normal(size=2)
+        self._centre[:, b] = self._water_cells.mean(axis=0) + 0.5 + jitter
         self._spin[b] = rng.uniform(*CURRENT_SPIN) * rng.choice([-1.0, 1.0])
         self._blooms[b] = n_blooms
         self._rejected[b] = 0
-        return self._warm_up(b, pos, int(rng.integers(self.warmup_steps[0], self.warmup_steps[1] + 1)))
+        ticks = int(rng.integers(self.warmup_steps[0], self.warmup_steps[1] + 1))
+        return self._warm_up(b, pos, ticks)
 
     def _warm_up(self, b: int, pos: np.ndarray, ticks: int) -> tuple[np.ndarray, np.ndarray]:
         """Run ``ticks`` ticks of lake ``b`` alone, with the same draws as ``step()``; return positions and cells."""
-        rng, n = self._rngs[b], len(pos)
-        lake = np.zeros(n, dtype=np.int64)
-        wind, speed = self._wind[b : b + 1], self._wind_speed[b : b + 1]
-        centre, spin = self._centre[b : b + 1], self._spin[b : b + 1]
-        cell = self._on_water(pos)[1]
+        rng, n = self._rngs[b], pos.shape[1]
+        wind, speed = self._wind[:, b : b + 1], self._wind_speed[b : b + 1]
+        pivot, gain = self._centre[:, b : b + 1].astype(np.float32), self._gains()[b]
+        cell = self._cell_of(pos)
         for _ in range(ticks):
-            draws = rng.standard_normal((n + 1, 2))
-            wind = self._veer(wind, speed, draws[n:])
-            pos, cell, rejected = self._advance(pos, cell, lake, wind, centre, spin, draws[:n])
-            self._rejected[b] += int(rejected.sum())
-        self._wind[b] = wind[0]
+            draws = rng.random((2, n + 1), dtype=np.float32)
+            wind = self._veer(wind, speed, draws[:, n:])
+            pos, cell, on_water = self._advance(pos, cell, self._drift(wind), pivot, gain, draws[:, :n])
+            self._rejected[b] += n - int(on_water.sum())
+        self._wind[:, b] = wind[:, 0]
         return pos, cell
 
     def _assemble(self, positions: list[np.ndarray], cells: list[np.ndarray]) -> None:
         """Concatenate per-lake particles into the flat arrays the vectorised tick runs on."""
-        self._counts = np.array([len(p) for p in positions], dtype=np.int64)
+        self._counts = np.array([p.shape[1] for p in positions], dtype=np.intp)
         self._offsets = np.concatenate([[0], np.cumsum(self._counts)])
-        self._pos = np.concatenate(positions).reshape(-1, 2)
-        self._cell = np.concatenate(cells).astype(np.int64)
+        self._pos = np.concatenate(positions, axis=1)
+        self._cell = np.concatenate(cells)
         self._lake = np.repeat(np.arange(self.batch), self._counts)
         self._base = self._lake * self._water.size
-        self._particle_rows = np.arange(len(self._lake)) + self._lake
-        self._wind_rows = self._offsets[1:] + np.arange(self.batch)
+        self._pivot = np.repeat(self._centre, self._counts, axis=1).astype(np.float32)
+        self._gain = np.repeat(self._gains(), self._counts)
+        self._particle_cols = np.arange(len(self._lake)) + self._lake
+        self._wind_cols = self._offsets[1:] + np.arange(self.batch)
 
-    def _on_water(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Return whether each (row, col) position lies on a water cell, and its flat cell index (0 when off the grid)."""
-        height, width = self.shape
-        cell = np.floor(pos).astype(np.int64)
-        inside = (cell[:, 0] >= 0) & (cell[:, 0] < height) & (cell[:, 1] >= 0) & (cell[:, 1] < width)
-        flat = np.where(inside, cell[:, 0] * width + cell[:, 1], 0)
-        return inside & self._water[flat], flat
+    def _gains(self) -> np.ndarray:
+        """Per-lake current displacement per tick at the solid-body radius, float32 (B,)."""
+        return (self.dt * self.current_weight * CURRENT_CORE * self._spin).astype(np.float32)
+
+    def _drift(self, wind: np.ndarray) -> np.ndarray:
+        """Per-tick wind displacement of (2, L) winds, minus the mean of the uniform noise term, float32."""
+        return (self.dt * self.wind_weight * wind - 0.5 * self._noise_scale).astype(np.float32)
+
+    def _cell_of(self, pos: np.ndarray) -> np.ndarray:
+        """Return the flat index of the grid cell under each (2, n) position, clipped to the grid."""
+        cell = np.minimum(np.maximum(pos, 0), self._upper).astype(np.intp)
+        return cell[0] * self.shape[1] + cell[1]
+
+    def _on_water(self, pos: np.ndarray) -> np.ndarray:
+        """Return whether each (2, n) position lies inside the grid on a water cell."""
+        inside = ((pos >= 0) & (pos < np.array(self.shape)[:, None])).all(axis=0)
+        return inside & self._water[self._cell_of(pos)]
 
     def _advance(
         self,
         pos: np.ndarray,
         cell: np.ndarray,
-        lake: np.ndarray,
-        wind: np.ndarray,
-        centre: np.ndarray,
-        spin: np.ndarray,
+        drift: np.ndarray,
+        pivot: np.ndarray,
+        gain: np.ndarray,
         noise: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """One Euler tick of particles at ``pos`` (on cells ``cell``) of lakes ``lake``; return positions, cells, rejected."""
-        offset = pos - centre[lake]
-        radius = np.sqrt((offset**2).sum(axis=1))
-        swirl = (spin[lake] / np.maximum(radius, CURRENT_CORE))[:, None] * offset[:, ::-1] * np.array([-1.0, 1.0])
-        velocity = (
-            self.wind_weight * wind[lake]
-            + self.current_weight * swirl
-            + self.random_weight * noise
-            + self._push[cell]
-        )
-        moved = pos + self.dt * velocity
-        on_water, moved_cell = self._on_water(moved)
-        rejected = ~on_water
-        moved[rejected] = pos[rejected]
-        moved_cell[rejected] = cell[rejected]
-        return moved, moved_cell, rejected
+        """One Euler tick of (2, n) positions on cells ``cell``; return new positions, cells and the on-water mask."""
+        offset = pos - pivot
+        turn = gain / np.maximum(np.sqrt(offset[0] ** 2 + offset[1] ** 2), np.float32(CURRENT_CORE))
+        step = drift + self._noise_scale * noise + np.take(self._push, cell, axis=1)
+        step[0] -= turn * offset[1]
+        step[1] += turn * offset[0]
+        moved = np.minimum(np.maximum(pos + step, 0), self._upper)
+        moved_cell = self._cell_of(moved)
+        on_water = self._water[moved_cell]
+        return np.where(on_water, moved, pos), np.where(on_water, moved_cell, cell), on_water
 
     @staticmethod
     def _veer(wind: np.ndarray, speed: np.ndarray, noise: np.ndarray) -> np.ndarray:
-        """Turn each (L, 2) wind vector by a small random step, keeping its speed."""
-        turned = wind + WIND_VEER * speed[:, None] * noise
-        norm = np.sqrt((turned**2).sum(axis=1))
-        return turned * (speed / np.where(norm > 0, norm, 1.0))[:, None]
+        """Turn (2, L) wind vectors by a small random step (uniform ``noise`` in [0, 1)), keeping their speeds."""
+        turned = wind + WIND_VEER * np.sqrt(12.0) * speed * (noise - 0.5)
+        norm = np.sqrt((turned**2).sum(axis=0))
+        return turned * speed / np.where(norm > 0, norm, 1.0)
 
     def _rasterise(self) -> None:
         """Rebuild the fields: per-cell particle counts, Gaussian blur, normalised over the water."""

@@ -32,7 +32,7 @@ def field_docs(cls: type) -> dict[str, str]:
 
 def describe(schema: type) -> str:
     """A readable listing of every dotted key with its type, default, allowed values and doc."""
-    lines = [_parse(schema)[0]] if _parse(schema)[0] else []
+    lines = [_parse(schema)[0]]
     _describe_section(schema, "", dataclasses.MISSING, lines)
     lines += [""] + textwrap.wrap(_FOOTER, _WIDTH)
     return "\n".join(lines).lstrip("\n")
@@ -66,7 +66,7 @@ def _describe_section(cls: type, prefix: str, defaults: Any, lines: list[str]) -
     for field in fields:
         if is_section(hints[field.name]):
             continue
-        default = field_default(field) if defaults is dataclasses.MISSING else getattr(defaults, field.name)
+        default = _default(field, defaults)
         summary = f"  {prefix}{field.name}: {type_name(hints[field.name])}"
         summary += " (required)" if default is dataclasses.MISSING else f" = {_yaml_text(default)}"
         limits = constraints(field).describe()
@@ -79,8 +79,14 @@ def _describe_section(cls: type, prefix: str, defaults: Any, lines: list[str]) -
             continue
         doc = docs.get(field.name) or _parse(hint)[0]
         lines += ["", f"{prefix}{field.name}: {doc}" if doc else f"{prefix}{field.name}:"]
-        section_default = field_default(field) if defaults is dataclasses.MISSING else getattr(defaults, field.name)
-        _describe_section(hint, f"{prefix}{field.name}.", section_default, lines)
+        _describe_section(hint, f"{prefix}{field.name}.", _default(field, defaults), lines)
+
+
+def _default(field: dataclasses.Field, section_default: Any) -> Any:
+    """The field's value in the enclosing section's default instance, else its own default."""
+    if section_default is dataclasses.MISSING:
+        return field_default(field)
+    return getattr(section_default, field.name)
 
 
 def _yaml_text(value: Any) -> str:

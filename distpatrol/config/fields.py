@@ -123,7 +123,7 @@ def type_name(hint: Any) -> str:
     if origin in (typing.Union, types.UnionType):
         return " | ".join(type_name(arg) for arg in args)
     if origin is tuple:
-        inner = f"{type_name(args[0])}, ..." if len(args) == 2 and args[1] is Ellipsis else ", ".join(map(type_name, args))
+        inner = f"{type_name(args[0])}, ..." if _is_variadic(args) else ", ".join(map(type_name, args))
         return f"tuple[{inner}]"
     return getattr(hint, "__name__", str(hint))
 
@@ -140,7 +140,7 @@ def interval_text(ge: float | None, gt: float | None, le: float | None, lt: floa
 
 
 def convert(value: Any, hint: Any, limits: Constraints = Constraints()) -> Any:
-    """Strictly convert a YAML value to `hint` and check `limits`; raise Invalid with the item path on failure."""
+    """Strictly convert a YAML value to `hint` (floats also take YAML 1.1's string `1e-3`), then check `limits`."""
     converted = _convert(value, hint, "")
     limits.check(converted)
     return converted
@@ -205,13 +205,17 @@ def _convert_union(value: Any, hint: Any, args: tuple[Any, ...], path: str) -> A
 def _convert_tuple(value: Any, hint: Any, args: tuple[Any, ...], path: str) -> tuple[Any, ...]:
     if not isinstance(value, (list, tuple)):
         raise Invalid(path, f"expected {type_name(hint)} (a list), got {describe_value(value)}")
-    if len(args) == 2 and args[1] is Ellipsis:
+    if _is_variadic(args):
         items = args[:1] * len(value)
     elif len(args) != len(value):
         raise Invalid(path, f"expected {len(args)} items for {type_name(hint)}, got {len(value)}")
     else:
         items = args
     return tuple(_convert(item, arg, f"{path}[{index}]") for index, (item, arg) in enumerate(zip(value, items)))
+
+
+def _is_variadic(args: tuple[Any, ...]) -> bool:
+    return len(args) == 2 and args[1] is Ellipsis
 
 
 def _leaves(value: Any, path: str) -> typing.Iterator[tuple[str, Any]]:

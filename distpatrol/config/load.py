@@ -14,7 +14,7 @@ import dataclasses
 import difflib
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import yaml
 from yaml.constructor import SafeConstructor
@@ -34,16 +34,17 @@ from distpatrol.config.fields import (
 BASE_KEY = "base"
 """Top-level file key naming the preset file a file inherits from."""
 
-DEFAULT_SOURCE = "default"
+_DEFAULT_SOURCE = "default"
 _NULL_TAG = "tag:yaml.org,2002:null"
 
 Layer = dict[str, tuple[Any, str]]
 """Dotted leaf key -> (raw value, where it came from)."""
 
 Where = Callable[[yaml.Node], str]
+T = TypeVar("T")
 
 
-def load_config(schema: type, path: str | Path | None = None, overrides: Sequence[str] = ()) -> Any:
+def load_config(schema: type[T], path: str | Path | None = None, overrides: Sequence[str] = ()) -> T:
     """Build a validated `schema` instance from its defaults, an optional YAML file and dotted overrides."""
     layer = _defaults(schema, "")
     if path is not None:
@@ -52,7 +53,7 @@ def load_config(schema: type, path: str | Path | None = None, overrides: Sequenc
     return _build(schema, layer)
 
 
-def with_overrides(cfg: Any, overrides: Sequence[str]) -> Any:
+def with_overrides(cfg: T, overrides: Sequence[str]) -> T:
     """A validated copy of a config instance with dotted overrides applied."""
     layer = _flatten_instance(cfg, "", "given config")
     layer.update(_parse_overrides(type(cfg), overrides))
@@ -104,9 +105,9 @@ def _defaults(cls: type, prefix: str) -> Layer:
             if default is dataclasses.MISSING:
                 layer.update(_defaults(hint, key + "."))
             else:
-                layer.update(_flatten_instance(default, key + ".", DEFAULT_SOURCE))
+                layer.update(_flatten_instance(default, key + ".", _DEFAULT_SOURCE))
         elif default is not dataclasses.MISSING:
-            layer[key] = (default, DEFAULT_SOURCE)
+            layer[key] = (default, _DEFAULT_SOURCE)
     return layer
 
 

@@ -1,0 +1,1 @@
+"""Configuration: YAML sections as frozen dataclasses, strict loading, dotted overrides."""

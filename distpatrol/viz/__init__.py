@@ -1,0 +1,1 @@
+"""Pictures: ground-truth fields, episodes, coverage heat maps."""
