@@ -43,8 +43,8 @@ class StepState:
 
 
 def quantise(x: np.ndarray, scale: float = 1.0) -> np.ndarray:
-    """Map [0, scale] to uint8 0..255 with rounding."""
-    return np.rint(np.clip(x * (255.0 / scale), 0.0, 255.0)).astype(np.uint8)
+    """Map values in [0, scale] to uint8 0..255, rounding half up."""
+    return (x * np.float32(255.0 / scale) + np.float32(0.5)).astype(np.uint8)
 
 
 def build_observations(state: StepState, navigation: np.ndarray, layout: str = "paper") -> np.ndarray:
@@ -56,8 +56,11 @@ def build_observations(state: StepState, navigation: np.ndarray, layout: str = "
     b, n = state.active.shape
     h, w = navigation.shape
     names = CHANNELS[layout]
-    out = np.zeros((b, n, len(names), h, w), dtype=np.uint8)
+    out = np.empty((b, n, len(names), h, w), dtype=np.uint8)
     ch = {name: i for i, name in enumerate(names)}
+    for name in ("own_position", "own_trail", "other_agents"):
+        if name in ch:
+            out[:, :, ch[name]] = 0
     if "navigation" in ch:
         out[:, :, ch["navigation"]] = navigation
     out[:, :, ch["importance"]] = state.estimate[:, None]

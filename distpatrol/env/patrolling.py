@@ -56,6 +56,7 @@ class VecPatrolEnv:
         self.water_flat = np.flatnonzero(self.mask.ravel())
         self.water_cells = np.argwhere(self.mask)
         self.navigation = (self.mask * 255).astype(np.uint8)
+        self._tau_map = (self.mask * cfg.tau).astype(np.float32)
         self.moves = build_move_table(self.mask, cfg.movement_length)
         self.neighbourhood = build_neighbourhood(self.mask, cfg.kappa, cfg.coverage)
         self.channels = CHANNELS[cfg.observation]
@@ -110,7 +111,7 @@ class VecPatrolEnv:
         self.episodes[index] += 1
         self.active[index] = True
         self.distance[index] = 0.0
-        self.idleness[index] = np.where(self.mask, self.cfg.idleness_start, 0.0)
+        self.idleness[index] = self.mask * np.float32(self.cfg.idleness_start)
         self.covered[index] = False
         self.visited[index] = False
         self.trail[index] = -1
@@ -160,10 +161,11 @@ class VecPatrolEnv:
         else:
             rewards = reference_reward(self.idleness, omega_hat, cfg.omega0, cells, in_n)
         rewards = (rewards * cfg.reward_scale).astype(np.float32)
-        grown = np.minimum(self.idleness + cfg.tau, cfg.w_max)
-        grown = np.where(running[:, None, None], grown, self.idleness)
-        self.idleness = np.where((rho > 0) | ~self.mask, 0.0, grown).astype(np.float32)
-        self.covered |= rho > 0
+        monitored = rho > 0
+        self.idleness += self._tau_map * running[:, None, None]  # Eq. 1: +tau where unvisited, water only
+        np.minimum(self.idleness, cfg.w_max, out=self.idleness)
+        self.idleness[monitored] = 0.0
+        self.covered |= monitored
 
         self.steps += running
         spent = moving & (self.distance >= cfg.max_distance - 1e-6)

@@ -22,7 +22,7 @@ EPISODE_FIELDS = ("episode", "lake", "seed", "steps", "score", "mean_idleness", 
 
 def simulate(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr) -> dict:
     """Run cfg.simulate.episodes episodes; write config, episodes.csv, summary.json and PNGs to `out`."""
-    from distpatrol.viz.simulation import render_coverage, render_episode
+    from distpatrol.viz.simulation import render_coverage, render_episode, render_fleet
 
     env = make_vec_env(cfg.env, cfg.benchmark, seed=cfg.run.seed)
     out.mkdir(parents=True, exist_ok=True)
@@ -34,7 +34,8 @@ def simulate(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr) -> d
     live = np.arange(env.batch) < started
     visits = np.zeros(env.mask.shape, dtype=np.int64)
     first_paths = [env.positions[0].copy()]
-    first = {"lake": 0, "episode": 1}
+    recording = True  # the first episode of lake 0 is drawn
+    drawing_s = 0.0
     rows: list[dict] = []
     t0 = time.perf_counter()
     agent_steps = 0
@@ -43,30 +44,36 @@ def simulate(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr) -> d
         agent_steps += int(env.active[live].sum())
         result = env.step(np.where(live[:, None], actions, -1))
         visits += env.redundancy[live].sum(axis=0)
-        if first is not None and live[0] and env.episodes[0] == 1:
+        if recording:
             first_paths.append(env.positions[0].copy())
         for b in np.flatnonzero(result.episode_done & live):
             rows.append(_episode_row(len(rows) + 1, int(b), env, result))
-            if b == 0 and first is not None and env.episodes[0] == 1:
+            if b == 0 and recording:
+                d0 = time.perf_counter()
                 picture = render_episode(
                     out / "episode.png", env.mask, np.array(first_paths), env.ground_truth.field[0],
                     env.estimator.predict()[0], env.idleness[0], w_max=env.cfg.w_max,
                     title=f"{env.lake.name}, {env.cfg.benchmark}, {env.n_agents} agents, "
                     f"score {rows[-1]['score']:.3f}, coverage {rows[-1]['coverage']:.0%}",
                 )
-                first = None
-            _progress(log, rows[-1], len(rows), target, time.perf_counter() - t0, agent_steps)
+                render_fleet(
+                    out / "fleet.png", env.mask, np.array(first_paths), env.ground_truth.field[0],
+                    title=f"{env.n_agents} ASVs on {env.lake.name} ({env.cfg.benchmark})",
+                )
+                recording = False
+                drawing_s += time.perf_counter() - d0
+            _progress(log, rows[-1], len(rows), target, time.perf_counter() - t0 - drawing_s, agent_steps)
             if started < target:
                 env.reset(np.array([b]))
                 policy.reset(np.array([b]))
                 started += 1
             else:
                 live[b] = False
-    elapsed = time.perf_counter() - t0
+    elapsed = time.perf_counter() - t0 - drawing_s
     coverage_png = render_coverage(out / "coverage.png", env.mask, visits, title=f"monitoring count over {target} episodes")
     _write_csv(out / "episodes.csv", rows)
     summary = _summary(rows, cfg, elapsed, agent_steps)
-    summary["files"] = {"episode": str(picture), "coverage": str(coverage_png), "episodes": str(out / "episodes.csv")}
+    summary["files"] = {"episode": str(picture), "fleet": str(out / "fleet.png"), "coverage": str(coverage_png), "episodes": str(out / "episodes.csv")}
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
 
