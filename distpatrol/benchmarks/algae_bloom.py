@@ -5,14 +5,12 @@ from __future__ import annotations
 import numpy as np
 
 from distpatrol.benchmarks.base import GridGroundTruth
-from distpatrol.benchmarks.blur import gaussian_blur, normalise_over_water
+from distpatrol.benchmarks.blur import GaussianBlur, gaussian_blur, normalise_over_water
 
 BLOOM_SIGMA = (2.4, 3.2)
 """Range of the per-bloom standard deviation of the initial Gaussian particle cloud, in cells (authors' values)."""
-WIND_SPEED = (0.2, 1.0)
+WIND_SPEED = (0.1, 0.6)
 """Range of the per-lake wind speed, in cells per unit time (times ``wind_weight``)."""
-WIND_VEER = 0.02
-"""Per-tick random change of the wind vector, relative to its speed (~0.3 rad of veer over 200 ticks)."""
 CURRENT_SPIN = (0.5, 1.0)
 """Range of the per-lake current speed away from its centre, in cells per unit time (times ``current_weight``)."""
 CURRENT_CORE = 5.0
@@ -26,7 +24,7 @@ PLACEMENT_TRIES = 10
 
 
 def shore_push(mask: np.ndarray, strength: float) -> np.ndarray:
-    """Return the (H*W, 2) push, of size ``strength``, into the water on water cells with a land 8-neighbour; 0 elsewhere."""
+    """Return the (H*W, 2) push of size ``strength`` into the water on water cells with a land 8-neighbour, else 0."""
     padded = np.pad(mask, 1)
     height, width = mask.shape
     near_land = np.zeros_like(mask)
@@ -41,18 +39,19 @@ def shore_push(mask: np.ndarray, strength: float) -> np.ndarray:
 
 
 class AlgaeBloomGroundTruth(GridGroundTruth):
-    """Batched algae-bloom fields: 1..max_blooms Gaussian particle clouds advected on the water by Euler steps of ``dt``.
+    """Batched algae-bloom fields: 1..max_blooms Gaussian particle clouds moved on the water by Euler steps of dt.
 
     Velocity of a particle (cells per unit time) = wind_weight * v_w + current_weight * v_c + random_weight * v_r
-    + shore push, where v_w is the lake's wind (speed in WIND_SPEED, random direction, veering slowly), v_c a
+    + shore push, where v_w is the lake's wind (speed in WIND_SPEED, random direction, fixed per episode), v_c a
     rotation about a jittered water centroid (speed in CURRENT_SPIN, solid body inside CURRENT_CORE), v_r a
     uniform vector in [-sqrt(3), sqrt(3))^2 (unit variance per axis) drawn anew per particle and tick
     (diffusion), and the shore push ``shore_force`` points into the water on water cells next to land. With
-    the defaults, 200 ticks of dt = 0.05 (10 time units) move a bloom 2-10 cells with the wind plus up to 5
-    along the current, and spread it by ~1.4 cells per axis. A move that would still end on land is rejected
-    (the particle keeps its place; the grid's edge acts as a wall) and counted in ``rejected_moves``; no
-    particle is ever removed. The field is the per-cell particle count, blurred by ``blur_sigma`` cells and
-    normalised to [0, 1] over the water. Each reset runs a random number of warm-up ticks in
+    the defaults, 200 ticks of dt = 0.05 (10 time units) carry a bloom 1-6 cells with the wind and 5-10 cells
+    along the current (outside its core), and spread it by ~1.4 cells per axis. A move that would still end
+    on land is rejected (the particle keeps its place; the grid's edge acts as a wall) and counted in
+    ``rejected_moves``; no particle is ever removed. The field is the square root of the per-cell particle
+    count (so a pile-up against a shore does not wash out the other blooms), blurred by ``blur_sigma`` cells
+    and normalised to [0, 1] over the water. Each reset runs a random number of warm-up ticks in
     ``warmup_steps``; a static lake then stays frozen, a dynamic one moves once per ``step()``.
     """
 
@@ -65,7 +64,7 @@ class AlgaeBloomGroundTruth(GridGroundTruth):
         particles_per_bloom: tuple[int, int] = (80, 200),
         dt: float = 0.05,
         wind_weight: float = 1.0,
-        current_weight: float = 0.5,
+        current_weight: float = 1.0,
         random_weight: float = 2.0,
         shore_force: float = 4.0,
         warmup_steps: tuple[int, int] = (50, 300),
@@ -89,18 +88,19 @@ class AlgaeBloomGroundTruth(GridGroundTruth):
         self.warmup_steps = (int(warmup_steps[0]), int(warmup_steps[1]))
         self.blur_sigma = float(blur_sigma)
         self._water = self.mask.ravel()
+        self._blur = GaussianBlur(self._field.shape, self.blur_sigma)
+        self._raw = np.zeros(self._field.shape, dtype=np.float32)
         self._water_cells = np.argwhere(self.mask)
         self._push = (self.dt * shore_push(self.mask, float(shore_force))).T.astype(np.float32)
         self._upper = np.nextafter(np.array(self.shape, dtype=np.float32), 0)[:, None]
         self._noise_scale = np.float32(2.0 * np.sqrt(3.0) * self.dt * self.random_weight)
         self._wind = np.zeros((2, self.batch))
-        self._wind_speed = np.zeros(self.batch)
         self._centre = np.zeros((2, self.batch))
         self._spin = np.zeros(self.batch)
         self._blooms = np.zeros(self.batch, dtype=np.int64)
         self._rejected = np.zeros(self.batch, dtype=np.int64)
         empty = np.zeros((2, 0), dtype=np.float32)
-        self._assemble([empty] * self.batch, [np.zeros(0, dtype=np.intp)] * self.batch)
+        self._assemble([empty] * self.batch, [np.zeros(0, dtype=np.int32)] * self.batch)
 
     @property
     def bloom_counts(self) -> np.ndarray:
@@ -114,7 +114,7 @@ class AlgaeBloomGroundTruth(GridGroundTruth):
 
     @property
     def rejected_moves(self) -> np.ndarray:
-        """Particle moves rejected because they ended on land, per lake since its reset (warm-up included), shape (B,)."""
+        """Moves rejected for ending on land, per lake since its reset (warm-up included), shape (B,)."""
         return self._rejected.copy()
 
     def particles(self, b: int) -> np.ndarray:
@@ -123,7 +123,7 @@ class AlgaeBloomGroundTruth(GridGroundTruth):
 
     def reset(self, index: np.ndarray, seeds: np.ndarray) -> None:
         """Seed blooms, wind and current of lakes ``index`` from ``seeds``, then run their warm-up ticks."""
-        index, _ = self._check_reset(index, seeds)
+        index = self._check_reset(index, seeds)
         spans = [slice(self._offsets[b], self._offsets[b + 1]) for b in range(self.batch)]
         positions = [self._pos[:, span] for span in spans]
         cells = [self._cell[span] for span in spans]
@@ -133,17 +133,15 @@ class AlgaeBloomGroundTruth(GridGroundTruth):
         self._rasterise()
 
     def step(self) -> None:
-        """Advance every particle of every lake by one tick of ``dt`` and rebuild the fields; a no-op when static."""
+        """Advance every particle of every lake by one tick of ``dt`` and rebuild the fields; no-op when static."""
         self._require_reset()
         if not self.dynamic:
             return
-        draws = np.concatenate(
-            [rng.random((2, n + 1), dtype=np.float32) for rng, n in zip(self._rngs, self._counts)], axis=1
+        draws = [rng.random((2, n), dtype=np.float32) for rng, n in zip(self._rngs, self._counts)]
+        noise = np.concatenate(draws, axis=1)
+        self._pos, self._cell, on_water = self._advance(
+            self._pos, self._cell, self._drift, self._pivot, self._gain, noise
         )
-        self._wind = self._veer(self._wind, self._wind_speed, draws[:, self._wind_cols])
-        drift = np.take(self._drift(self._wind), self._lake, axis=1)
-        noise = np.take(draws, self._particle_cols, axis=1)
-        self._pos, self._cell, on_water = self._advance(self._pos, self._cell, drift, self._pivot, self._gain, noise)
         if not on_water.all():
             self._rejected += np.bincount(self._lake[~on_water], minlength=self.batch)
         self._rasterise()
@@ -165,8 +163,7 @@ class AlgaeBloomGroundTruth(GridGroundTruth):
         off = ~self._on_water(pos)
         pos[:, off] = origin[:, off]
         angle = rng.uniform(0.0, 2.0 * np.pi)
-        self._wind_speed[b] = rng.uniform(*WIND_SPEED)
-        self._wind[:, b] = self._wind_speed[b] * np.array([np.cos(angle), np.sin(angle)])
+        self._wind[:, b] = rng.uniform(*WIND_SPEED) * np.array([np.cos(angle), np.sin(angle)])
         jitter = CURRENT_JITTER * np.array(self.shape) * rng.normal(size=2)
         self._centre[:, b] = self._water_cells.mean(axis=0) + 0.5 + jitter
         self._spin[b] = rng.uniform(*CURRENT_SPIN) * rng.choice([-1.0, 1.0])
@@ -178,15 +175,12 @@ class AlgaeBloomGroundTruth(GridGroundTruth):
     def _warm_up(self, b: int, pos: np.ndarray, ticks: int) -> tuple[np.ndarray, np.ndarray]:
         """Run ``ticks`` ticks of lake ``b`` alone, with the same draws as ``step()``; return positions and cells."""
         rng, n = self._rngs[b], pos.shape[1]
-        wind, speed = self._wind[:, b : b + 1], self._wind_speed[b : b + 1]
-        pivot, gain = self._centre[:, b : b + 1].astype(np.float32), self._gains()[b]
+        drift, gain = self._drifts()[:, b : b + 1], self._gains()[b]
+        pivot = self._centre[:, b : b + 1].astype(np.float32)
         cell = self._cell_of(pos)
         for _ in range(ticks):
-            draws = rng.random((2, n + 1), dtype=np.float32)
-            wind = self._veer(wind, speed, draws[:, n:])
-            pos, cell, on_water = self._advance(pos, cell, self._drift(wind), pivot, gain, draws[:, :n])
+            pos, cell, on_water = self._advance(pos, cell, drift, pivot, gain, rng.random((2, n), dtype=np.float32))
             self._rejected[b] += n - int(on_water.sum())
-        self._wind[:, b] = wind[:, 0]
         return pos, cell
 
     def _assemble(self, positions: list[np.ndarray], cells: list[np.ndarray]) -> None:
@@ -199,26 +193,25 @@ class AlgaeBloomGroundTruth(GridGroundTruth):
         self._base = self._lake * self._water.size
         self._pivot = np.repeat(self._centre, self._counts, axis=1).astype(np.float32)
         self._gain = np.repeat(self._gains(), self._counts)
-        self._particle_cols = np.arange(len(self._lake)) + self._lake
-        self._wind_cols = self._offsets[1:] + np.arange(self.batch)
+        self._drift = np.repeat(self._drifts(), self._counts, axis=1)
 
     def _gains(self) -> np.ndarray:
-        """Per-lake current displacement per tick at the solid-body radius, float32 (B,)."""
-        return (self.dt * self.current_weight * CURRENT_CORE * self._spin).astype(np.float32)
+        """Per-lake current displacement per tick outside the solid-body core, float32 (B,)."""
+        return (self.dt * self.current_weight * self._spin).astype(np.float32)
 
-    def _drift(self, wind: np.ndarray) -> np.ndarray:
-        """Per-tick wind displacement of (2, L) winds, minus the mean of the uniform noise term, float32."""
-        return (self.dt * self.wind_weight * wind - 0.5 * self._noise_scale).astype(np.float32)
+    def _drifts(self) -> np.ndarray:
+        """Per-lake wind displacement per tick minus the mean of the uniform noise term, float32 (2, B)."""
+        return (self.dt * self.wind_weight * self._wind - 0.5 * self._noise_scale).astype(np.float32)
 
     def _cell_of(self, pos: np.ndarray) -> np.ndarray:
-        """Return the flat index of the grid cell under each (2, n) position, clipped to the grid."""
-        cell = np.minimum(np.maximum(pos, 0), self._upper).astype(np.intp)
-        return cell[0] * self.shape[1] + cell[1]
+        """Return the flat int32 index of the grid cell under each (2, n) position inside the grid."""
+        rc = pos.astype(np.int32)
+        return rc[0] * np.int32(self.shape[1]) + rc[1]
 
     def _on_water(self, pos: np.ndarray) -> np.ndarray:
         """Return whether each (2, n) position lies inside the grid on a water cell."""
         inside = ((pos >= 0) & (pos < np.array(self.shape)[:, None])).all(axis=0)
-        return inside & self._water[self._cell_of(pos)]
+        return inside & self._water[self._cell_of(np.clip(pos, 0, self._upper))]
 
     def _advance(
         self,
@@ -229,26 +222,22 @@ class AlgaeBloomGroundTruth(GridGroundTruth):
         gain: np.ndarray,
         noise: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """One Euler tick of (2, n) positions on cells ``cell``; return new positions, cells and the on-water mask."""
+        """One Euler tick of (2, n) positions on cells ``cell``; return new positions, cells and on-water mask."""
         offset = pos - pivot
-        turn = gain / np.maximum(np.sqrt(offset[0] ** 2 + offset[1] ** 2), np.float32(CURRENT_CORE))
-        step = drift + self._noise_scale * noise + np.take(self._push, cell, axis=1)
-        step[0] -= turn * offset[1]
-        step[1] += turn * offset[0]
-        moved = np.minimum(np.maximum(pos + step, 0), self._upper)
+        turn = gain / np.fmax(np.sqrt(offset[0] ** 2 + offset[1] ** 2), np.float32(CURRENT_CORE))
+        moved = np.take(self._push, cell, axis=1)
+        moved += drift
+        moved += self._noise_scale * noise
+        moved[0] -= turn * offset[1]
+        moved[1] += turn * offset[0]
+        moved += pos
+        np.clip(moved, 0, self._upper, out=moved)
         moved_cell = self._cell_of(moved)
-        on_water = self._water[moved_cell]
+        on_water = np.take(self._water, moved_cell)
         return np.where(on_water, moved, pos), np.where(on_water, moved_cell, cell), on_water
 
-    @staticmethod
-    def _veer(wind: np.ndarray, speed: np.ndarray, noise: np.ndarray) -> np.ndarray:
-        """Turn (2, L) wind vectors by a small random step (uniform ``noise`` in [0, 1)), keeping their speeds."""
-        turned = wind + WIND_VEER * np.sqrt(12.0) * speed * (noise - 0.5)
-        norm = np.sqrt((turned**2).sum(axis=0))
-        return turned * speed / np.where(norm > 0, norm, 1.0)
-
     def _rasterise(self) -> None:
-        """Rebuild the fields: per-cell particle counts, Gaussian blur, normalised over the water."""
-        counts = np.bincount(self._base + self._cell, minlength=self.batch * self._water.size)
-        blurred = gaussian_blur(counts.reshape(self._field.shape).astype(np.float32), self.blur_sigma)
-        self._field = normalise_over_water(blurred, self.mask)
+        """Rebuild the fields: square root of the per-cell particle counts, blurred, normalised over the water."""
+        counts = np.bincount(self._base + self._cell, minlength=self._field.size).reshape(self._field.shape)
+        np.sqrt(counts, out=self._raw)
+        normalise_over_water(self._blur(self._raw, out=self._raw), self.mask, out=self._field)

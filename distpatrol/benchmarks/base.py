@@ -11,7 +11,7 @@ from distpatrol.benchmarks.blur import water_mask
 
 @runtime_checkable
 class GroundTruth(Protocol):
-    """B independent importance fields over one lake grid: reset(index, seeds), then per tick read(rows, cols) and step()."""
+    """B independent importance fields on one lake grid: reset(index, seeds), then per tick read(...) and step()."""
 
     batch: int
     """Number of independent lakes B."""
@@ -50,8 +50,8 @@ class GridGroundTruth:
         self._rngs: list[np.random.Generator | None] = [None] * self.batch
         self._field = np.zeros((self.batch, *self.shape), dtype=np.float32)
 
-    def _check_reset(self, index: np.ndarray, seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Validate ``reset`` arguments, start each lake's generator from its seed, return them as int arrays."""
+    def _check_reset(self, index: np.ndarray, seeds: np.ndarray) -> np.ndarray:
+        """Validate ``reset`` arguments, start each lake's generator from its seed, return ``index`` as ints."""
         index = np.atleast_1d(np.asarray(index)).astype(np.int64)
         seeds = np.atleast_1d(np.asarray(seeds))
         if index.ndim != 1 or index.shape != seeds.shape:
@@ -62,7 +62,7 @@ class GridGroundTruth:
             raise ValueError(f"index has repeated lakes: {index.tolist()}")
         for b, seed in zip(index, seeds):
             self._rngs[b] = np.random.default_rng(int(seed))
-        return index, seeds
+        return index
 
     def _require_reset(self) -> None:
         """Raise if some lake was never reset."""
@@ -72,7 +72,7 @@ class GridGroundTruth:
 
     @property
     def field(self) -> np.ndarray:
-        """The (B, H, W) float32 fields as a read-only view."""
+        """The (B, H, W) float32 fields as a read-only view that ``reset`` and ``step`` update in place."""
         self._require_reset()
         view = self._field.view()
         view.flags.writeable = False

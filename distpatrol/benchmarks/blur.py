@@ -36,7 +36,9 @@ class GaussianBlur:
     Keeping the buffers between calls avoids re-faulting fresh pages on every call, which dominated the time.
     """
 
-    def __init__(self, shape: tuple[int, ...], sigma: float, *, truncate: float = 3.0, dtype=np.float32) -> None:
+    def __init__(
+        self, shape: tuple[int, ...], sigma: float, *, truncate: float = 3.0, dtype: type = np.float32
+    ) -> None:
         """Prepare the kernel and work buffers for stacks of ``shape`` blurred by ``sigma`` cells."""
         self.kernel = gaussian_kernel(sigma, truncate).astype(dtype)
         self.radius = len(self.kernel) // 2
@@ -60,7 +62,7 @@ class GaussianBlur:
         return out
 
     def _convolve(self, src: np.ndarray, dst: np.ndarray, stride: int) -> None:
-        """Write into ``dst`` the flat ``src`` convolved with the kernel, taps ``stride`` apart (ends left unfinished)."""
+        """Write into ``dst`` the flat ``src`` convolved with the kernel, taps ``stride`` apart (ends unfinished)."""
         r, n = self.radius, len(src)
         np.multiply(src, self.kernel[r], out=dst)
         for d in range(1, r + 1):
@@ -79,7 +81,7 @@ def gaussian_blur(images: np.ndarray, sigma: float, truncate: float = 3.0) -> np
 
 
 def normalise_over_water(fields: np.ndarray, water: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-    """Min-max normalise each field of a (B, H, W) stack over ``water`` into float32 [0, 1]; land and constant fields give 0."""
+    """Min-max normalise each (H, W) field of a stack over ``water`` into float32 [0, 1]; land, constant fields: 0."""
     values = np.take(fields.reshape(len(fields), -1), np.flatnonzero(water), axis=1)
     low = values.min(axis=1)[:, None, None]
     span = (values.max(axis=1)[:, None, None] - low).astype(np.float32)

@@ -42,10 +42,10 @@ class ShekelGroundTruth(GridGroundTruth):
         unit = DOMAIN_ROWS / self.shape[0]
         self.extent = np.array([self.shape[0] * unit, self.shape[1] * unit])
         self._cells = np.flatnonzero(self.mask)
-        self._points = (np.argwhere(self.mask) + 0.5) * unit
+        self._points = ((np.argwhere(self.mask) + 0.5) * unit).T.astype(np.float32)
         self._centres = np.zeros((self.batch, self.max_peaks, 2))
         self._velocity = np.zeros((self.batch, self.max_peaks, 2))
-        self._widths = np.ones((self.batch, self.max_peaks))
+        self._widths = np.ones((self.batch, self.max_peaks), dtype=np.float32)
         self._active = np.zeros((self.batch, self.max_peaks), dtype=bool)
 
     @property
@@ -60,7 +60,7 @@ class ShekelGroundTruth(GridGroundTruth):
 
     def reset(self, index: np.ndarray, seeds: np.ndarray) -> None:
         """Draw peak count, centres, widths and drift directions of lakes ``index`` from ``seeds``."""
-        index, _ = self._check_reset(index, seeds)
+        index = self._check_reset(index, seeds)
         low, high = self.width_range
         for b in index:
             rng = self._rngs[b]
@@ -84,8 +84,10 @@ class ShekelGroundTruth(GridGroundTruth):
 
     def _evaluate(self, index: np.ndarray) -> np.ndarray:
         """Return the normalised (len(index), H, W) Shekel fields of lakes ``index``."""
-        diff = self._points[None, None, :, :] - self._centres[index][:, :, None, :]
-        weights = self._active[index][:, :, None] / (self._widths[index][:, :, None] + (diff**2).sum(axis=3))
-        raw = np.zeros((len(index), self.shape[0] * self.shape[1]))
-        raw[:, self._cells] = weights.sum(axis=1)
+        centres = self._centres[index].astype(np.float32)
+        sq = (self._points[0] - centres[:, :, 0, None]) ** 2
+        sq += (self._points[1] - centres[:, :, 1, None]) ** 2
+        sq += self._widths[index][:, :, None]
+        raw = np.zeros((len(index), self.shape[0] * self.shape[1]), dtype=np.float32)
+        raw[:, self._cells] = (self._active[index][:, :, None] / sq).sum(axis=1)
         return normalise_over_water(raw.reshape(len(index), *self.shape), self.mask)

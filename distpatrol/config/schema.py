@@ -56,6 +56,8 @@ class EnvConfig:
     """Fixed start cells (row, col), one per agent; empty means random water cells at least start_separation apart."""
     start_separation: float = param(4.0, ge=0.0)
     """Minimum distance in cells between random start cells (raised to d_safe when smaller)."""
+    start_lattice: bool = True
+    """Draw random starts on one lattice of spacing movement_length (the graph G of the paper), so every agent reaches the same cells by whole moves."""
     estimator: str = param("myopic", choices=("myopic",))
     """Importance model omega-hat fed by the samples (the paper's Myopic model; more arrive with distpatrol.models)."""
     estimator_radius: float = param(2.0, ge=0.0)
@@ -84,6 +86,112 @@ class BenchmarkConfig:
     """Algae bloom: the number of blooms is uniform in 1..max_blooms (paper: up to 6)."""
     dt: float = param(0.05, gt=0.0, le=1.0)
     """Algae bloom integration step (paper Table 1: 0.05)."""
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    """Prioritized experience replay (paper §4.3): capacity, priorities, rate limiting, n-step."""
+
+    capacity: int = param(200_000, ge=1)
+    """Agent-transitions held; the oldest are evicted first."""
+    prioritized: bool = True
+    """Proportional prioritized sampling (sum tree); false samples uniformly."""
+    alpha: float = param(0.2, ge=0.0, le=1.0)
+    """Priority exponent: P(i) = p_i^alpha / sum_k p_k^alpha (authors' code: 0.2)."""
+    beta0: float = param(0.4, ge=0.0, le=1.0)
+    """Importance-sampling exponent at the start of training, annealed to beta_final."""
+    beta_final: float = param(1.0, ge=0.0, le=1.0)
+    """Importance-sampling exponent at the end of the annealing."""
+    beta_fraction: float = param(0.9, gt=0.0, le=1.0)
+    """Fraction of training over which beta anneals linearly (authors' code: 0.9)."""
+    eps: float = param(1e-6, gt=0.0)
+    """Added to every priority so no transition has zero probability."""
+    min_size: int = param(1_000, ge=1)
+    """Transitions stored before the first sample."""
+    samples_per_insert: float | None = param(None, gt=0.0)
+    """Optional target of sampled / inserted transitions (Reverb's SampleToInsertRatio); null = no limit."""
+    error_buffer: float = param(100_000.0, gt=0.0)
+    """Allowed deviation from samples_per_insert, in transitions, before inserts or samples wait."""
+    n_step: int = param(1, ge=1, le=32)
+    """Transitions carry the discounted n-step return (1 = the paper)."""
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """The shared Q-network and the epsilon-greedy safe-consensus policy (paper §4.1-4.5)."""
+
+    network: str = param("fast", choices=("fast", "paper"))
+    """fast: strided convolutions, under 1 M parameters (the CPU default); paper: the published layers (GPU)."""
+    epsilon_start: float = param(1.0, ge=0.0, le=1.0)
+    """Exploration probability of the first episode."""
+    epsilon_end: float = param(0.05, ge=0.0, le=1.0)
+    """Exploration probability after the decay."""
+    epsilon_fraction: float = param(0.5, gt=0.0, le=1.0)
+    """Fraction of the training episodes over which epsilon decays (authors' code: 0.5)."""
+    epsilon_schedule: str = param("linear", choices=("linear", "exponential"))
+    """Shape of the per-episode epsilon decay."""
+
+
+@dataclass(frozen=True)
+class LearnerConfig:
+    """Double DQN updates (paper Eq. 4-7, Table 7)."""
+
+    lr: float = param(4e-4, gt=0.0)
+    """Adam learning rate (paper Table 7: 4e-4; authors' code: 1e-4)."""
+    batch_size: int = param(64, ge=1)
+    """Transitions per update (paper Table 7: 64)."""
+    gamma: float = param(0.99, ge=0.0, le=1.0)
+    """Discount factor."""
+    loss: str = param("mse", choices=("mse", "huber"))
+    """Importance-weighted TD loss: mse (the paper) or huber."""
+    priority: str = param("abs", choices=("abs", "squared"))
+    """New priority p = |delta| (paper Eq. 6) or delta^2 (authors' code)."""
+    target_update: str = param("hard", choices=("hard", "soft"))
+    """Target network: hard copy every target_period, or Polyak averaging with target_tau."""
+    target_period: int = param(500, ge=1)
+    """Hard copy period, in units of target_unit (paper: 500 episodes)."""
+    target_unit: str = param("episodes", choices=("episodes", "updates"))
+    """What target_period counts."""
+    target_tau: float = param(0.005, gt=0.0, le=1.0)
+    """Soft update rate."""
+    grad_clip: float | None = param(None, gt=0.0)
+    """Clip the gradient norm to this value; null = off (the paper)."""
+    device: str = param("auto", choices=("auto", "cpu", "cuda"))
+    """auto takes a CUDA GPU when present."""
+    threads: int = param(2, ge=1)
+    """torch CPU threads of the learner."""
+    steps: int | None = param(None, ge=1)
+    """Stop training after this many updates (null: train.episodes decides)."""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """The training loop: episodes, the act/learn ratio, evaluation and checkpoints."""
+
+    backend: str = param("local", choices=("local",))
+    """local: every role in one process at a fixed act/learn ratio."""
+    episodes: int = param(2_000, ge=1)
+    """Training episodes (summed over all lakes of all workers; paper: 20,000)."""
+    updates_per_step: float = param(1.0, gt=0.0)
+    """Learner updates per vectorized env step of a worker (the act/learn ratio)."""
+    eval_every: int = param(200, ge=1)
+    """Evaluate the greedy policy every this many training episodes."""
+    eval_episodes: int = param(16, ge=1)
+    """Episodes per in-training evaluation (fixed seeds, epsilon 0)."""
+    checkpoint_every: int = param(500, ge=1)
+    """Checkpoint every this many training episodes (and at the end)."""
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """`distpatrol evaluate`: paired episodes, the same seeds for every method."""
+
+    episodes: int = param(100, ge=1)
+    """Episodes per method."""
+    seed: int = param(1_000_000, ge=0)
+    """Episode i of every method uses seed + i."""
+    vrp_time_limit_s: float = param(10.0, gt=0.0)
+    """OR-Tools search time for the VRP baseline."""
 
 
 @dataclass(frozen=True)
@@ -120,3 +228,13 @@ class ExperimentConfig:
     """Run naming, outputs and seed."""
     simulate: SimulateConfig = field(default_factory=SimulateConfig)
     """The random-fleet simulation job."""
+    replay: ReplayConfig = field(default_factory=ReplayConfig)
+    """Prioritized experience replay."""
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    """Q-network preset and exploration."""
+    learner: LearnerConfig = field(default_factory=LearnerConfig)
+    """Double DQN updates."""
+    train: TrainConfig = field(default_factory=TrainConfig)
+    """The training loop."""
+    evaluate: EvalConfig = field(default_factory=EvalConfig)
+    """Paired evaluation."""

@@ -47,3 +47,10 @@ def random_starts(
         f"cannot place {n_agents} agents at least {separation} cells apart on map {lake_name!r} "
         f"({len(water_cells)} water cells): lower env.start_separation/env.d_safe or env.n_agents"
     )
+
+
+def lattice_cells(water_cells: np.ndarray, spacing: int) -> np.ndarray:
+    """The water cells of the spacing-lattice class (row % spacing, col % spacing) holding the most water."""
+    classes = (water_cells[:, 0] % spacing) * spacing + water_cells[:, 1] % spacing
+    best = np.bincount(classes, minlength=spacing * spacing).argmax()
+    return water_cells[classes == best]

@@ -2,44 +2,15 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
+
+from distpatrol.types import StepState
 
 #: Channel names of each observation layout, in order.
 CHANNELS = {
     "paper": ("navigation", "importance", "idleness", "own_position", "other_agents"),
     "reference": ("own_trail", "other_agents", "idleness", "importance"),
 }
-
-
-@dataclass(frozen=True, eq=False)
-class StepState:
-    """What a replay item needs to rebuild every agent's observation of B lakes at one step.
-
-    Idleness and the importance estimate are quantised to uint8 (x 255) and shared by all the
-    agents of a lake; positions and trails are small. About 2 * H * W bytes per lake and step.
-    """
-
-    idleness: np.ndarray
-    """(B, H, W) uint8: idleness / w_max x 255."""
-    estimate: np.ndarray
-    """(B, H, W) uint8: estimated importance omega-hat x 255."""
-    positions: np.ndarray
-    """(B, N, 2) int16: agent cells (row, col)."""
-    active: np.ndarray
-    """(B, N) bool: the agent still has budget."""
-    trail: np.ndarray
-    """(B, N, T, 2) int16: the last T waypoints of each agent, newest last; -1 where none yet."""
-
-    def select(self, index: np.ndarray) -> StepState:
-        """The state of the lakes in `index` only."""
-        return StepState(*(getattr(self, f)[index] for f in ("idleness", "estimate", "positions", "active", "trail")))
-
-    @property
-    def nbytes(self) -> int:
-        """Bytes held by the arrays."""
-        return sum(a.nbytes for a in (self.idleness, self.estimate, self.positions, self.active, self.trail))
 
 
 def quantise(x: np.ndarray, scale: float = 1.0) -> np.ndarray:
@@ -54,45 +25,51 @@ def build_observations(state: StepState, navigation: np.ndarray, layout: str = "
     (their own position is drawn) but are never drawn in other agents' planes.
     """
     b, n = state.active.shape
-    h, w = navigation.shape
+    lake, agent = np.meshgrid(np.arange(b), np.arange(n), indexing="ij")
+    planes = _render(state, navigation, layout, lake.ravel(), agent.ravel())
+    return planes.reshape(b, n, *planes.shape[1:])
+
+
+def build_agent_observations(
+    state: StepState, agents: np.ndarray, navigation: np.ndarray, layout: str = "paper"
+) -> np.ndarray:
+    """Render one agent's planes per lake state: (S, C, H, W) uint8 for agents[s] of state s (replay samples)."""
+    return _render(state, navigation, layout, np.arange(len(agents)), np.asarray(agents, dtype=np.int64))
+
+
+def _render(state: StepState, navigation: np.ndarray, layout: str, lake: np.ndarray, agent: np.ndarray) -> np.ndarray:
+    """Planes of V viewers, viewer v being agent[v] of lake[v]: (V, C, H, W)."""
     names = CHANNELS[layout]
-    out = np.empty((b, n, len(names), h, w), dtype=np.uint8)
     ch = {name: i for i, name in enumerate(names)}
+    v = len(lake)
+    out = np.empty((v, len(names), *navigation.shape), dtype=np.uint8)
     for name in ("own_position", "own_trail", "other_agents"):
         if name in ch:
-            out[:, :, ch[name]] = 0
+            out[:, ch[name]] = 0
     if "navigation" in ch:
-        out[:, :, ch["navigation"]] = navigation
-    out[:, :, ch["importance"]] = state.estimate[:, None]
-    out[:, :, ch["idleness"]] = state.idleness[:, None]
-    bi, ni = np.meshgrid(np.arange(b), np.arange(n), indexing="ij")
+        out[:, ch["navigation"]] = navigation
+    out[:, ch["importance"]] = state.estimate[lake]
+    out[:, ch["idleness"]] = state.idleness[lake]
+    viewers = np.arange(v)
     if "own_position" in ch:
-        out[bi, ni, ch["own_position"], state.positions[..., 0], state.positions[..., 1]] = 255
+        own = state.positions[lake, agent]
+        out[viewers, ch["own_position"], own[:, 0], own[:, 1]] = 255
     if "own_trail" in ch:
-        _draw_trail(out, ch["own_trail"], state.trail)
-    _draw_others(out, ch["other_agents"], state.positions, state.active)
+        _draw_trail(out, ch["own_trail"], state.trail[lake, agent])
+    _draw_others(out, ch["other_agents"], state.positions[lake], state.active[lake], agent)
     return out
 
 
-def _draw_others(out: np.ndarray, channel: int, positions: np.ndarray, active: np.ndarray) -> None:
-    """Mark, in each agent's plane, the cells of the other active agents."""
-    b, n = active.shape
-    if n < 2:
-        return
-    viewer, other = np.nonzero(~np.eye(n, dtype=bool))  # all ordered pairs viewer != other
-    lake = np.repeat(np.arange(b), len(viewer))
-    viewer = np.tile(viewer, b)
-    other = np.tile(other, b)
-    keep = active[lake, other]
-    lake, viewer, other = lake[keep], viewer[keep], other[keep]
-    out[lake, viewer, channel, positions[lake, other, 0], positions[lake, other, 1]] = 255
+def _draw_others(out: np.ndarray, channel: int, positions: np.ndarray, active: np.ndarray, agent: np.ndarray) -> None:
+    """Mark, in viewer v's plane, the cells of the active agents of its lake other than agent[v]."""
+    viewer, other = np.nonzero(active & (np.arange(active.shape[1]) != agent[:, None]))
+    out[viewer, channel, positions[viewer, other, 0], positions[viewer, other, 1]] = 255
 
 
 def _draw_trail(out: np.ndarray, channel: int, trail: np.ndarray) -> None:
-    """Paint the last T waypoints with evenly spaced values, oldest 0 and newest 255."""
-    t = trail.shape[2]
+    """Paint each viewer's last T waypoints (V, T, 2) evenly shaded, oldest 0 and newest 255."""
+    t = trail.shape[1]
     shade = np.rint(np.linspace(0.0, 255.0, t)).astype(np.uint8) if t > 1 else np.array([255], np.uint8)
     for k in range(t):  # oldest first, so the newest value wins on repeated cells
-        cells = trail[:, :, k]
-        lake, agent = np.nonzero(cells[..., 0] >= 0)
-        out[lake, agent, channel, cells[lake, agent, 0], cells[lake, agent, 1]] = shade[k]
+        viewer = np.flatnonzero(trail[:, k, 0] >= 0)
+        out[viewer, channel, trail[viewer, k, 0], trail[viewer, k, 1]] = shade[k]

@@ -10,10 +10,11 @@ from distpatrol.config.schema import EnvConfig
 from distpatrol.core import Estimator
 from distpatrol.env.consensus import Consensus, safe_consensus
 from distpatrol.env.coverage import build_neighbourhood
-from distpatrol.env.fleet import check_fixed_starts, random_starts
+from distpatrol.env.fleet import check_fixed_starts, lattice_cells, random_starts
 from distpatrol.env.metrics import step_metrics
 from distpatrol.env.moves import build_move_table
-from distpatrol.env.observations import CHANNELS, StepState, build_observations, quantise
+from distpatrol.env.observations import CHANNELS, build_observations, quantise
+from distpatrol.types import StepState
 from distpatrol.env.rewards import paper_reward, reference_reward
 from distpatrol.maps import Lake
 
@@ -55,6 +56,7 @@ class VecPatrolEnv:
         self.height, self.width = self.mask.shape
         self.water_flat = np.flatnonzero(self.mask.ravel())
         self.water_cells = np.argwhere(self.mask)
+        self.start_cells = lattice_cells(self.water_cells, cfg.movement_length) if cfg.start_lattice else self.water_cells
         self.navigation = (self.mask * 255).astype(np.uint8)
         self._tau_map = (self.mask * cfg.tau).astype(np.float32)
         self.moves = build_move_table(self.mask, cfg.movement_length)
@@ -104,7 +106,7 @@ class VecPatrolEnv:
                 self.positions[b] = self.fixed_starts
             else:
                 self.positions[b] = random_starts(
-                    self.water_cells, self.n_agents, self.separation, rng, self.lake.name
+                    self.start_cells, self.n_agents, self.separation, rng, self.lake.name
                 )
             self._noise[b] = np.random.default_rng([int(s), 2])
         self.episode_seeds[index] = seeds

@@ -221,3 +221,15 @@ def test_observations_rebuilt_from_state_match(open_lake):
     part = state.select(np.array([1]))
     np.testing.assert_array_equal(build_observations(part, env.navigation, "reference"), out.observations[1:])
     assert state.nbytes < 2.2 * open_lake.size * 2 + 400
+
+
+def test_agent_observations_match_the_full_render(open_lake):
+    from distpatrol.env.observations import build_agent_observations
+
+    for layout in ("paper", "reference"):
+        env = make_env(open_lake, batch=3, n_agents=4, observation=layout)
+        env.reset()
+        full = env.step(env.consensus(np.random.default_rng(2).random((3, 4, 8))).actions).observations
+        lakes, agents = np.array([2, 0, 2, 1]), np.array([3, 0, 1, 2])
+        picked = build_agent_observations(env.state().select(lakes), agents, env.navigation, layout)
+        np.testing.assert_array_equal(picked, full[lakes, agents])
