@@ -106,13 +106,17 @@ def _cmd_config_describe(args: argparse.Namespace) -> int:
 
 
 def _cmd_render_benchmark(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from distpatrol.maps import load_lake
     from distpatrol.viz.benchmark import benchmark_frames, render_benchmark
 
     lake = load_lake(args.map)
     frames = benchmark_frames(args.benchmark, lake.mask, args.seed, dynamic=args.dynamic, n_frames=args.frames, every=args.every)
     kind = "dynamic" if args.dynamic else "static"
-    path = render_benchmark(frames, lake.mask, args.out, title=f"{args.benchmark} ({kind}), seed {args.seed}, {lake.name}")
+    steps = np.arange(len(frames)) * args.every
+    title = f"{args.benchmark} ({kind}), seed {args.seed}, {lake.name}"
+    path = render_benchmark(frames, lake.mask, args.out, title=title, steps=steps)
     print(path)
     return 0
 
