@@ -31,6 +31,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
+    train = sub.add_parser("train", help="train the shared DQN fleet policy (backend: local)", formatter_class=_formatter)
+    _add_config_args(train)
+    train.add_argument("-o", "--out", type=Path, default=None, help="run folder (default: <run.out_dir>/<run.name>/<timestamp>)")
+    train.set_defaults(func=_cmd_train)
+
+    ev = sub.add_parser("evaluate", help="paired evaluation of policies and planners (Tables 8-9, Figs. 10-14)", formatter_class=_formatter)
+    _add_config_args(ev)
+    ev.add_argument("--policy", action="append", required=True, help="checkpoint|run folder|greedy|vrp|lawnmower|nrpp|random; repeat or comma-separate to compare")
+    ev.add_argument("--estimator", default=None, help="importance estimator (overrides env.estimator)")
+    ev.add_argument("--benchmark", default=None, choices=("shekel", "algae_bloom"), help="ground truth (overrides env.benchmark)")
+    ev.add_argument("--episodes", type=int, default=None, help="episodes per method (default: evaluate.episodes)")
+    ev.add_argument("--fleet-size", type=int, default=None, help="evaluate with this many agents (the policy may have trained with another)")
+    ev.add_argument("-o", "--out", type=Path, default=None, help="output folder (default: <run.out_dir>/evaluate/<timestamp>)")
+    ev.set_defaults(func=_cmd_evaluate)
+
     sim = sub.add_parser("simulate", help="run episodes with a random safe fleet and draw them", formatter_class=_formatter)
     _add_config_args(sim)
     sim.add_argument("-o", "--out", type=Path, default=None, help="output folder (default: <run.out_dir>/<run.name>/<timestamp>)")
@@ -63,6 +78,19 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--steps", type=int, default=1500, help="vectorized steps to time")
     be.add_argument("--json", action="store_true", help="print only the JSON object")
     be.set_defaults(func=_cmd_bench_env)
+    bl = bench_sub.add_parser("learner", help="double-DQN updates/s of the fast and paper presets", formatter_class=_formatter)
+    bl.add_argument("--batch", type=int, default=64, help="transitions per update")
+    bl.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    bl.add_argument("--updates", type=int, default=200, help="timed updates of the fast preset")
+    bl.add_argument("--paper-updates", type=int, default=5, help="timed updates of the paper preset (0 skips it)")
+    bl.add_argument("--device", default="cpu", choices=("cpu", "cuda", "auto"), help="torch device")
+    bl.add_argument("--json", action="store_true", help="print only the JSON object")
+    bl.set_defaults(func=_cmd_bench_learner)
+    br = bench_sub.add_parser("replay", help="prioritized replay inserts/s and sample+update batches/s against a peer", formatter_class=_formatter)
+    br.add_argument("--capacity", type=int, default=200_000, help="transitions held")
+    br.add_argument("--batch", type=int, default=64, help="sample batch size")
+    br.add_argument("--json", action="store_true", help="print only the JSON object")
+    br.set_defaults(func=_cmd_bench_replay)
     return parser
 
 
@@ -73,11 +101,41 @@ def _load(args: argparse.Namespace):
     return load_config(ExperimentConfig, args.config, args.overrides)
 
 
+def _run_folder(cfg, out: Path | None, kind: str | None = None) -> Path:
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    return out or Path(cfg.run.out_dir) / (kind or cfg.run.name) / stamp
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from distpatrol.launch.train import train
+
+    cfg = _load(args)
+    out = _run_folder(cfg, args.out)
+    print(f"[train] {cfg.train.episodes} episodes, backend {cfg.backend}, {cfg.env.benchmark}, writing {out}", file=sys.stderr)
+    report = train(cfg, out)
+    print(f"report: {report}")
+    return 0
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from distpatrol.config.load import with_overrides
+    from distpatrol.launch.evaluate import evaluate
+
+    cfg = _load(args)
+    extra = [f"env.estimator={args.estimator}"] * bool(args.estimator) + [f"env.benchmark={args.benchmark}"] * bool(args.benchmark)
+    cfg = with_overrides(cfg, extra)
+    methods = [m for spec in args.policy for m in spec.split(",") if m]
+    out = _run_folder(cfg, args.out, "evaluate")
+    summary = evaluate(cfg, methods, out, episodes=args.episodes, fleet_size=args.fleet_size)
+    print((out / "summary.md").read_text())
+    return 0 if summary else 1
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from distpatrol.launch.simulate import simulate
 
     cfg = _load(args)
-    out = args.out or Path(cfg.run.out_dir) / cfg.run.name / datetime.now().strftime("%Y%m%d-%H%M%S")
+    out = _run_folder(cfg, args.out)
     print(f"[simulate] {cfg.simulate.episodes} episodes on {cfg.env.map} ({cfg.env.benchmark}), writing {out}", file=sys.stderr)
     summary = simulate(cfg, out)
     print(
@@ -131,6 +189,26 @@ def _cmd_bench_env(args: argparse.Namespace) -> int:
         print(f"default map {result['map']}: {result['agent_steps_per_s']:,.0f} agent-steps/s ({result['step_ms']} ms/step)")
         if isinstance(grid, dict):
             print(f"authors' grid: {grid['agent_steps_per_s']:,.0f} agent-steps/s ({grid['step_ms']} ms/step)")
+    print(json.dumps(result))
+    return 0
+
+
+def _cmd_bench_learner(args: argparse.Namespace) -> int:
+    from distpatrol.bench.learner import bench_learner
+
+    result = bench_learner(batch=args.batch, threads=args.threads, updates=args.updates, paper_updates=args.paper_updates, device=args.device)
+    if not args.json:
+        print(f"fast: {result['updates_per_s']} updates/s ({result['params']:,} params)")
+        if "paper" in result:
+            print(f"paper: {result['paper']['updates_per_s']} updates/s ({result['paper']['params']:,} params)")
+    print(json.dumps(result))
+    return 0
+
+
+def _cmd_bench_replay(args: argparse.Namespace) -> int:
+    from distpatrol.bench.replay import bench_replay
+
+    result = bench_replay(capacity=args.capacity, batch_size=args.batch)
     print(json.dumps(result))
     return 0
 

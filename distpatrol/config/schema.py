@@ -168,8 +168,6 @@ class LearnerConfig:
 class TrainConfig:
     """The training loop: episodes, the act/learn ratio, evaluation and checkpoints."""
 
-    backend: str = param("local", choices=("local",))
-    """local: every role in one process at a fixed act/learn ratio."""
     episodes: int = param(2_000, ge=1)
     """Training episodes (summed over all lakes of all workers; paper: 20,000)."""
     updates_per_step: float = param(1.0, gt=0.0)
@@ -180,6 +178,8 @@ class TrainConfig:
     """Episodes per in-training evaluation (fixed seeds, epsilon 0)."""
     checkpoint_every: int = param(500, ge=1)
     """Checkpoint every this many training episodes (and at the end)."""
+    weights_every: int = param(10, ge=1)
+    """Publish the learner's weights to the workers every this many updates."""
 
 
 @dataclass(frozen=True)
@@ -190,7 +190,7 @@ class EvalConfig:
     """Episodes per method."""
     seed: int = param(1_000_000, ge=0)
     """Episode i of every method uses seed + i."""
-    vrp_time_limit_s: float = param(10.0, gt=0.0)
+    vrp_time_limit_s: float = param(2.0, gt=0.0)
     """OR-Tools search time for the VRP baseline."""
 
 
@@ -220,6 +220,8 @@ class SimulateConfig:
 class ExperimentConfig:
     """A whole distpatrol configuration: one field per YAML section."""
 
+    backend: str = param("local", choices=("local",))
+    """local: every role in one process at a fixed act/learn ratio (the distributed backend arrives with Ray)."""
     env: EnvConfig = field(default_factory=EnvConfig)
     """The patrolling environment."""
     benchmark: BenchmarkConfig = field(default_factory=BenchmarkConfig)

@@ -40,14 +40,10 @@ def safe_consensus(
     order = np.argsort(-np.where(active, best, -np.inf), axis=1, kind="stable")
     claimed = positions.astype(np.int64).copy()  # (B, N, 2): current cells until each agent decides
     actions = np.full((b, n), -1, dtype=np.int64)
-    limit = d_safe * d_safe - 1e-9
     for rank in range(n):
         j = order[:, rank]
         cand = landing[lakes, j]  # (B, 8, 2)
-        diff = cand[:, :, None, :] - claimed[:, None, :, :]  # (B, 8, N, 2)
-        dist2 = (diff**2).sum(axis=3).astype(np.float64)
-        dist2[lakes, :, j] = np.inf  # an agent never blocks itself
-        ok = map_safe[lakes, j] & (dist2 >= limit).all(axis=2)
+        ok = map_safe[lakes, j] & clear_of_claims(cand, claimed, j, d_safe)
         choice_values = np.where(ok, masked[lakes, j], -np.inf)
         pick = choice_values.argmax(axis=1)
         has_move = ok[lakes, pick]
@@ -55,3 +51,11 @@ def safe_consensus(
         claimed[lakes, j] = np.where(has_move[:, None], cand[lakes, pick], claimed[lakes, j])
     stuck = active & (actions < 0)
     return Consensus(actions=actions, stuck=stuck)
+
+
+def clear_of_claims(candidates: np.ndarray, claimed: np.ndarray, agent: np.ndarray, d_safe: float) -> np.ndarray:
+    """(B, A) bool: candidate landings (B, A, 2) at least d_safe from every claimed cell (B, N, 2) but `agent`'s own (B,)."""
+    diff = candidates[:, :, None, :].astype(np.int64) - claimed[:, None, :, :]  # (B, A, N, 2)
+    dist2 = (diff**2).sum(axis=3).astype(np.float64)
+    dist2[np.arange(len(candidates)), :, agent] = np.inf  # an agent never blocks itself
+    return (dist2 >= d_safe * d_safe - 1e-9).all(axis=2)

@@ -84,6 +84,8 @@ class VecPatrolEnv:
         self.redundancy = np.zeros((b, h, w), dtype=np.int64)
         """rho(v) of the last step: how many agents monitored each cell."""
         self._noise = [np.random.default_rng() for _ in range(b)]
+        self.observations = np.zeros((b, n, len(self.channels), h, w), dtype=np.uint8)
+        """The latest observations, as returned by reset() or step()."""
 
     # ------------------------------------------------------------------ episodes
     def episode_seed(self, lake: int, episode: int) -> int:
@@ -97,7 +99,7 @@ class VecPatrolEnv:
             seeds = np.array([self.episode_seed(int(b), int(self.episodes[b])) for b in index], dtype=np.uint64)
         seeds = np.asarray(seeds, dtype=np.uint64)
         if len(index) == 0:
-            return self.observe()
+            return self.observations
         self.ground_truth.reset(index, seeds)
         self.estimator.reset(index)
         for b, s in zip(index, seeds):
@@ -123,7 +125,8 @@ class VecPatrolEnv:
         self.stays[index] = 0
         self._sample(index, self.positions[index, :, None, :], np.ones((len(index), self.n_agents, 1), bool))
         self._mark_covered(index)
-        return self.observe()
+        self.observations = self.observe()
+        return self.observations
 
     # ------------------------------------------------------------------ acting
     def action_mask(self) -> np.ndarray:
@@ -178,7 +181,8 @@ class VecPatrolEnv:
             self.ground_truth.step()
         metrics = step_metrics(self)
         done = running & ~self.active.any(axis=1)
-        return StepOutput(self.observe(), rewards, spent, limit, done, metrics)
+        self.observations = self.observe()
+        return StepOutput(self.observations, rewards, spent, limit, done, metrics)
 
     # ------------------------------------------------------------------ state
     def state(self) -> StepState:

@@ -1,0 +1,1 @@
+"""The actor role: environment workers acting with epsilon-greedy safe consensus."""

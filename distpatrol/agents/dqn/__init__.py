@@ -1,0 +1,1 @@
+"""The shared dueling double-DQN agent: networks, the epsilon-greedy safe policy, schedules."""

@@ -1,0 +1,76 @@
+"""The epsilon-greedy safe-consensus policy of a shared Q-network (paper Algorithm 1, lines 8-13)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from distpatrol.agents.dqn.networks import DuelingQNetwork, resolve_device
+from distpatrol.agents.dqn.weights import POLICY_FILE, load_network
+from distpatrol.env.moves import N_ACTIONS
+
+
+class QPolicy:
+    """Every active agent of every lake: Q values from one batched forward pass, then safe consensus.
+
+    With probability epsilon (per lake, drawn independently per agent and step) an agent's values
+    are replaced by U(0, 1) draws, so random actions are safe too.
+    """
+
+    name = "dqn"
+
+    def __init__(self, net: DuelingQNetwork, batch: int, *, device: torch.device, epsilon: float = 0.0, seed: int = 0):
+        self.net = net
+        self.device = device
+        self.epsilon = np.full(batch, epsilon, dtype=np.float64)
+        self.rng = np.random.default_rng(seed)
+        self.version = 0
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path, env, device: str = "auto") -> QPolicy:
+        """Greedy policy from a checkpoint folder, a run folder (its latest checkpoint) or a policy file."""
+        dev = resolve_device(device)
+        net, meta = load_network(find_policy_file(Path(path)), dev)
+        expected = (len(env.channels), env.height, env.width)
+        if tuple(net.input_shape) != expected or meta.get("layout", env.cfg.observation) != env.cfg.observation:
+            raise ValueError(
+                f"{path}: the network takes {meta.get('layout')} planes {tuple(net.input_shape)}, "
+                f"but the environment makes {env.cfg.observation} planes {expected}"
+            )
+        policy = cls(net, env.batch, device=dev, epsilon=0.0)
+        policy.name = f"dqn:{Path(path).name}"
+        return policy
+
+    def reset(self, index: np.ndarray) -> None:
+        """Nothing is kept per episode."""
+
+    def q_values(self, observations: np.ndarray, active: np.ndarray) -> np.ndarray:
+        """(B, N, 8) Q values of the active agents (0 elsewhere)."""
+        values = np.zeros((*active.shape, N_ACTIONS), dtype=np.float32)
+        if active.any():
+            planes = torch.from_numpy(observations[active]).to(self.device)
+            with torch.no_grad():
+                values[active] = self.net(planes).float().cpu().numpy()
+        return values
+
+    def act(self, env) -> np.ndarray:
+        """(B, N) safe actions for the env's current observations."""
+        values = self.q_values(env.observations, env.active).astype(np.float64)
+        explore = self.rng.random(env.active.shape) < self.epsilon[:, None]
+        if explore.any():
+            values[explore] = self.rng.random((int(explore.sum()), N_ACTIONS))
+        return env.consensus(values).actions
+
+
+def find_policy_file(path: Path) -> Path:
+    """The policy file of a checkpoint folder, of a run folder's latest checkpoint, or the file itself."""
+    if path.is_file():
+        return path
+    if (path / POLICY_FILE).is_file():
+        return path / POLICY_FILE
+    candidates = sorted(path.glob(f"**/{POLICY_FILE}"), key=lambda p: p.stat().st_mtime)
+    if not candidates:
+        raise FileNotFoundError(f"no {POLICY_FILE} under {path}")
+    return candidates[-1]

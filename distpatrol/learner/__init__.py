@@ -1,0 +1,1 @@
+"""The learner role: double-DQN updates, target network, versioned weights, checkpoints."""

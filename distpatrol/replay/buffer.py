@@ -1,0 +1,358 @@
+"""ReplayBuffer: storage, sampler, writer and rate limiter composed, with n-step returns over lake streams."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from distpatrol.config.schema import ReplayConfig
+from distpatrol.replay.rate_limiter import RateLimiter
+from distpatrol.replay.samplers import PrioritizedSampler, Sampler, UniformSampler
+from distpatrol.replay.storage import Storage
+from distpatrol.replay.writers import RoundRobinWriter
+from distpatrol.types import Sample, SampleInfo, StepBatch
+
+
+@dataclass(frozen=True)
+class Completed:
+    """Agent-transitions whose n-step return is complete, with the state references they need."""
+
+    state: np.ndarray
+    state_generation: np.ndarray
+    next_state: np.ndarray
+    next_generation: np.ndarray
+    agent: np.ndarray
+    action: np.ndarray
+    reward: np.ndarray
+    discount: np.ndarray
+    version: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.state)
+
+    def select(self, keep: np.ndarray) -> Completed:
+        """The transitions where `keep` (a mask or index)."""
+        return Completed(*(getattr(self, f.name)[keep] for f in fields(self)))
+
+    @staticmethod
+    def concat(parts: list[Completed]) -> Completed:
+        """All the transitions of `parts`, in order."""
+        return Completed(*(np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(Completed)))
+
+
+class NStepStreams:
+    """Pending n-step transitions of every lake stream (worker, lake), as arrays (streams, N, n).
+
+    Agent a's transition from state t collects r_{t+1} + gamma r_{t+2} + ... over k <= n steps and
+    completes with next state t + k and discount gamma^k when k reaches n; with discount 0 when
+    the agent terminates; and, bootstrapping from the stream's last state with gamma^k, when the
+    agent has no transition in a batch (it stopped, e.g. truncated), when the stream starts a new
+    episode, or when the stream breaks (a sequence gap or a restarted worker).
+    """
+
+    def __init__(self, n_agents: int, n_step: int, gamma: float):
+        self.n_agents, self.n_step, self.gamma = n_agents, n_step, float(gamma)
+        self.lake_streams: dict[int, np.ndarray] = {}
+        """worker -> stream id of each of its lakes (-1: not seen yet)."""
+        self.count = 0
+        self.last_slot = np.zeros(0, dtype=np.int64)
+        """State slot of each stream's last stored state (-1: none, the next state starts afresh)."""
+        self.last_generation = np.zeros(0, dtype=np.int64)
+        self.steps = np.zeros(0, dtype=np.int64)
+        """Transition batches seen by each stream, which picks the pending slot of a new transition."""
+        shape = (0, n_agents, n_step)
+        self.k = np.zeros(shape, dtype=np.int64)
+        """Steps collected by each pending transition (0: the entry is empty)."""
+        self.slot = np.zeros(shape, dtype=np.int64)
+        self.generation = np.zeros(shape, dtype=np.int64)
+        self.action = np.zeros(shape, dtype=np.int8)
+        self.version = np.zeros(shape, dtype=np.int64)
+        self.reward = np.zeros(shape, dtype=np.float64)
+
+    _GROWN = ("last_slot", "last_generation", "steps", "k", "slot", "generation", "action", "version", "reward")
+
+    def ids(self, worker: int, lakes: np.ndarray) -> np.ndarray:
+        """Stream ids of `lakes` of `worker`, creating the unseen ones."""
+        lakes = np.asarray(lakes, dtype=np.int64)
+        table = self.lake_streams.get(worker, np.zeros(0, dtype=np.int64))
+        if len(lakes) and lakes.max() >= len(table):
+            table = np.concatenate([table, np.full(lakes.max() + 1 - len(table), -1, dtype=np.int64)])
+        new = np.unique(lakes[table[lakes] < 0])
+        if len(new):
+            table[new] = np.arange(self.count, self.count + len(new))
+            self._grow(self.count + len(new))
+        self.lake_streams[worker] = table
+        return table[lakes]
+
+    def _grow(self, count: int) -> None:
+        """Make room for `count` streams (doubling the arrays when full)."""
+        if count > len(self.last_slot):
+            size = max(count, 2 * len(self.last_slot), 16)
+            for name in self._GROWN:
+                old = getattr(self, name)
+                new = np.zeros((size, *old.shape[1:]), dtype=old.dtype)
+                new[: len(old)] = old
+                setattr(self, name, new)
+            self.last_slot[self.count :] = -1
+        self.count = count
+
+    def worker_streams(self, worker: int) -> np.ndarray:
+        """Stream ids of every lake seen from `worker`."""
+        table = self.lake_streams.get(worker, np.zeros(0, dtype=np.int64))
+        return table[table >= 0]
+
+    def flush(self, streams: np.ndarray, agents: np.ndarray) -> Completed:
+        """Complete the pending transitions of `agents` ((len(streams), N) mask) from each stream's last state."""
+        i, a, j = np.nonzero((self.k[streams] > 0) & agents[..., None])
+        s = streams[i]
+        k = self.k[s, a, j]
+        self.k[s, a, j] = 0
+        return self._completed(s, a, j, self.last_slot[s], self.last_generation[s], self.gamma**k)
+
+    def advance(
+        self, streams: np.ndarray, slots: np.ndarray, generations: np.ndarray, batch: StepBatch,
+        rows: np.ndarray, valid: np.ndarray,
+    ) -> Completed:
+        """Add batch rows `rows` (streams `streams`, new states in `slots`) and collect their rewards.
+
+        Args:
+            streams: (R,) stream ids with a previous state.
+            slots, generations: (R,) where the rows' new states were stored.
+            batch: the StepBatch.
+            rows: (R,) rows of the batch.
+            valid: (R, N) the agent transitions that exist.
+
+        Returns:
+            The transitions completed by this step (k = n, or the agent terminated).
+        """
+        r, a = np.nonzero(valid)
+        s = streams[r]
+        rewards = batch.rewards[rows[r], a].astype(np.float64)
+        k = self.k[s, a]
+        pending = k > 0
+        self.reward[s, a] += np.where(pending, self.gamma**k * rewards[:, None], 0.0)
+        self.k[s, a] += pending
+        j = self.steps[s] % self.n_step
+        self.k[s, a, j] = 1
+        self.reward[s, a, j] = rewards
+        self.slot[s, a, j] = self.last_slot[s]
+        self.generation[s, a, j] = self.last_generation[s]
+        self.action[s, a, j] = batch.actions[rows[r], a]
+        self.version[s, a, j] = batch.version
+        self.steps[streams] += 1
+        self.last_slot[streams] = slots
+        self.last_generation[streams] = generations
+        terminated = batch.terminated[rows[r], a]
+        k = self.k[s, a]
+        done = (k == self.n_step) | ((k > 0) & terminated[:, None])
+        e, j = np.nonzero(done)
+        k = k[e, j]
+        discount = np.where(terminated[e], 0.0, self.gamma**k)
+        s, a = s[e], a[e]
+        self.k[s, a, j] = 0
+        return self._completed(s, a, j, self.last_slot[s], self.last_generation[s], discount)
+
+    def restart(self, streams: np.ndarray, slots: np.ndarray, generations: np.ndarray) -> None:
+        """Make new states the last states of `streams`, with nothing pending before them."""
+        self.last_slot[streams] = slots
+        self.last_generation[streams] = generations
+
+    def forget(self, streams: np.ndarray) -> None:
+        """Drop the last states of `streams`, so their next transitions are not linked to them."""
+        self.last_slot[streams] = -1
+
+    def _completed(self, s, a, j, next_slot, next_generation, discount) -> Completed:
+        """The completed entries (s, a, j) as transitions ending at `next_slot`."""
+        return Completed(
+            state=self.slot[s, a, j], state_generation=self.generation[s, a, j],
+            next_state=next_slot, next_generation=next_generation, agent=a.astype(np.uint8),
+            action=self.action[s, a, j], reward=self.reward[s, a, j].astype(np.float32),
+            discount=np.asarray(discount, dtype=np.float32), version=self.version[s, a, j],
+        )
+
+
+class ReplayBuffer:
+    """Prioritized (or uniform) replay of agent-transitions whose observations are rebuilt from shared states.
+
+    Workers' StepBatches go in with `add`; the learner takes `sample`s, renders their states with
+    `distpatrol.env.observations.build_agent_observations` and writes priorities back with
+    `update_priorities(info.index, info.generation, p)`, which skips slots rewritten since.
+
+    Examples:
+        >>> from distpatrol.config.schema import ReplayConfig
+        >>> rb = ReplayBuffer(ReplayConfig(capacity=1000, min_size=1), n_agents=4, height=57, width=60,
+        ...                   trail_length=10, gamma=0.99)
+        >>> rb.bytes_per_transition < 2048
+        True
+        >>> rb.sample(64, beta=0.4) is None  # empty: not yet
+        True
+    """
+
+    def __init__(
+        self, config: ReplayConfig, *, n_agents: int, height: int, width: int, trail_length: int,
+        gamma: float, seed: int = 0,
+    ):
+        """Args:
+        config: the replay section (capacity, priorities, rate limiting, n_step).
+        n_agents, height, width, trail_length: the shape of the stored states.
+        gamma: discount factor of the n-step returns.
+        seed: seed of the sampling draws.
+        """
+        self.config = config
+        self.capacity = config.capacity
+        self.storage = Storage(
+            config.capacity, n_agents=n_agents, height=height, width=width, trail_length=trail_length
+        )
+        self.sampler: Sampler = (
+            PrioritizedSampler(config.capacity, alpha=config.alpha, eps=config.eps)
+            if config.prioritized
+            else UniformSampler(config.capacity)
+        )
+        self.writer = RoundRobinWriter(config.capacity)
+        self.limiter = RateLimiter(
+            min_size=config.min_size, samples_per_insert=config.samples_per_insert, error_buffer=config.error_buffer
+        )
+        self.streams = NStepStreams(n_agents, config.n_step, gamma)
+        self.rng = np.random.default_rng(seed)
+        self.next_seq: dict[int, int] = {}
+        self.gaps = 0
+        """Sequence numbers missing from the workers' batches, summed over workers."""
+        self.inserted = 0
+        self.sampled = 0
+        self.evicted = 0
+        """Transitions dropped: overwritten while live, or orphaned by a recycled state."""
+
+    def __len__(self) -> int:
+        """Live transitions held."""
+        return self.storage.size
+
+    # ------------------------------------------------------------------ writing
+    def add(self, batch: StepBatch) -> int:
+        """Store a worker's StepBatch and insert the agent-transitions it completes.
+
+        Does not consult the rate limiter: callers gate their env steps with `can_insert`.
+
+        Returns:
+            Agent-transitions inserted.
+        """
+        streams = self.streams
+        ids = streams.ids(batch.worker, batch.lakes)
+        done = self._check_seq(batch.worker, batch.seq)
+        first = np.asarray(batch.first, dtype=bool)
+        linked = ~first & (streams.last_slot[ids] >= 0)
+        valid = np.asarray(batch.valid, dtype=bool) & linked[:, None]
+        done.append(streams.flush(ids, ~valid))
+        moved = linked & valid.any(axis=1)
+        rows = np.flatnonzero(~linked | moved)  # linked lakes with no transition are idle: nothing to store
+        slots, generations, orphans = self.storage.write_states(batch.state, rows)
+        self._drop(orphans)
+        stored = np.zeros(len(ids), dtype=np.int64)
+        stored[rows] = np.arange(len(rows))
+        fresh = rows[~linked[rows]]
+        streams.restart(ids[fresh], slots[stored[fresh]], generations[stored[fresh]])
+        go = np.flatnonzero(moved)
+        done.append(streams.advance(ids[go], slots[stored[go]], generations[stored[go]], batch, go, valid[go]))
+        return self._insert(Completed.concat(done))
+
+    def _check_seq(self, worker: int, seq: int) -> list[Completed]:
+        """Count missing sequence numbers; a gap or a restarted worker breaks its streams (flushed, unlinked)."""
+        expected = self.next_seq.get(worker, 0)
+        self.next_seq[worker] = seq + 1
+        if seq == expected:
+            return []
+        self.gaps += max(0, seq - expected)
+        streams = self.streams.worker_streams(worker)
+        done = self.streams.flush(streams, np.ones((len(streams), self.streams.n_agents), dtype=bool))
+        self.streams.forget(streams)
+        return [done]
+
+    def _insert(self, done: Completed) -> int:
+        """Write the completed transitions whose states are still stored, oldest first."""
+        storage = self.storage
+        alive = storage.states_alive(done.state, done.state_generation)
+        alive &= storage.states_alive(done.next_state, done.next_generation)
+        done = done.select(alive)
+        overflow = max(0, len(done) - self.capacity)
+        done = done.select(slice(overflow, None))
+        slots = self.writer.claim(len(done))
+        self.evicted += overflow + storage.write_transitions(
+            slots, state=done.state, next_state=done.next_state, agent=done.agent, action=done.action,
+            reward=done.reward, discount=done.discount, version=done.version,
+        )
+        self.sampler.add(slots)
+        self.limiter.insert(len(done) + overflow)
+        self.inserted += len(done) + overflow
+        return len(done)
+
+    def _drop(self, slots: np.ndarray) -> None:
+        """Invalidate live transitions `slots`: never sampled again, and stale for priority updates."""
+        if len(slots):
+            self.storage.invalidate(slots)
+            self.writer.invalidate(slots)
+            self.sampler.remove(slots)
+            self.evicted += len(slots)
+
+    def can_insert(self, n: int) -> bool:
+        """Whether the rate limiter lets `n` more transitions in now."""
+        return self.limiter.can_insert(n)
+
+    # ------------------------------------------------------------------ reading
+    def sample(self, batch_size: int, beta: float) -> Sample | None:
+        """A batch of transitions with IS weights for `beta`, or None while min_size or the ratio say wait."""
+        if not len(self) or not self.limiter.can_sample(batch_size):
+            return None
+        index, weight = self.sampler.sample(batch_size, beta, self.rng)
+        self.limiter.sample(batch_size)
+        self.sampled += batch_size
+        s = self.storage
+        return Sample(
+            info=SampleInfo(index=index, generation=self.writer.generation[index], weight=weight),
+            state=s.gather_states(s.state[index]),
+            next_state=s.gather_states(s.next_state[index]),
+            agent=s.agent[index].astype(np.int64),
+            action=s.action[index].astype(np.int64),
+            reward=s.reward[index],
+            discount=s.discount[index],
+            version=s.version[index],
+        )
+
+    def update_priorities(self, index: np.ndarray, generation: np.ndarray, priorities: np.ndarray) -> int:
+        """update_if_present: set raw priorities (|delta| or delta^2) of slots whose generation still matches.
+
+        Returns:
+            How many priorities were applied.
+
+        Raises:
+            ValueError: on negative or non-finite priorities.
+        """
+        index = np.asarray(index, dtype=np.int64)
+        priorities = np.asarray(priorities, dtype=np.float64)
+        if not np.isfinite(priorities).all() or (priorities < 0).any():
+            raise ValueError("priorities must be finite and >= 0")
+        current = self.writer.is_current(index, np.asarray(generation, dtype=np.int64))
+        self.sampler.update(index[current], priorities[current])
+        return int(np.count_nonzero(current))
+
+    # ------------------------------------------------------------------ accounting
+    @property
+    def nbytes(self) -> int:
+        """Bytes allocated by storage, sampler and writer."""
+        return self.storage.nbytes + self.sampler.nbytes + self.writer.nbytes
+
+    @property
+    def bytes_per_transition(self) -> float:
+        """Allocated bytes / transition capacity."""
+        return self.nbytes / self.capacity
+
+    def stats(self) -> dict:
+        """Counters for logs and metrics."""
+        return {
+            "size": len(self),
+            "capacity": self.capacity,
+            "inserted": self.inserted,
+            "sampled": self.sampled,
+            "gaps": self.gaps,
+            "evicted": self.evicted,
+            "bytes": self.nbytes,
+        }

@@ -1,0 +1,142 @@
+"""Compact replay storage: a ring of lake-step states and small agent-transition records that point into it."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from distpatrol.replay.writers import RoundRobinWriter
+from distpatrol.types import StepState
+
+#: Spare state slots, as a fraction of capacity / n_agents (see `state_slots`).
+STATE_HEADROOM = 1 / 16
+
+_STATE_FIELDS = ("idleness", "estimate", "positions", "active", "trail")
+_RECORD_FIELDS = ("state", "next_state", "agent", "action", "reward", "discount", "version")
+
+
+def state_slots(capacity: int, n_agents: int) -> int:
+    """Size of the state ring for `capacity` agent-transitions of fleets of `n_agents`.
+
+    A state starts at most one transition per agent, so capacity / n_agents states serve a full
+    buffer when every agent of every stored state is active. The ring keeps 1/16 more, which covers
+    the states that start no transition (episode ends, agents that stopped early, the n-step lag)
+    while lakes average at least 16/17 of their fleet active. The ring is FIFO in arrival order and
+    a transition's next state always arrives after its start state, so recycling the oldest state
+    orphans only transitions that start there: those are invalidated, and with fewer active agents
+    the buffer then holds fewer than `capacity` transitions instead of growing.
+
+    Returns:
+        ceil(capacity * (1 + STATE_HEADROOM) / n_agents), at least 2.
+    """
+    return max(2, int(np.ceil(capacity * (1 + STATE_HEADROOM) / n_agents)))
+
+
+class Storage:
+    """Where replay items live: each lake-step state once, each agent-transition as a 27-byte record.
+
+    A state holds the uint8 idleness and estimate maps shared by all agents of its lake, the
+    agents' positions, activity and trails: about 2 H W bytes. A record holds the slots of its
+    start and next state, the agent, action, n-step reward, discount and policy version.
+
+    Examples:
+        >>> s = Storage(8, n_agents=2, height=3, width=4, trail_length=2)
+        >>> s.states, s.capacity
+        (5, 8)
+    """
+
+    def __init__(self, capacity: int, *, n_agents: int, height: int, width: int, trail_length: int):
+        """Args:
+        capacity: agent-transitions held.
+        n_agents: fleet size N of every lake.
+        height, width: map shape.
+        trail_length: waypoints T per agent trail.
+        """
+        if not 1 <= n_agents <= 255:
+            raise ValueError(f"n_agents must be in 1..255, got {n_agents}")
+        self.capacity = capacity
+        self.n_agents = n_agents
+        self.states = state_slots(capacity, n_agents)
+        s, n = self.states, n_agents
+        self.state_writer = RoundRobinWriter(s)
+        """Picks state slots; its generations tell whether a (slot, generation) reference still holds."""
+        self.idleness = np.zeros((s, height, width), dtype=np.uint8)
+        self.estimate = np.zeros((s, height, width), dtype=np.uint8)
+        self.positions = np.zeros((s, n, 2), dtype=np.int16)
+        self.active = np.zeros((s, n), dtype=bool)
+        self.trail = np.zeros((s, n, trail_length, 2), dtype=np.int16)
+        self.outgoing = np.full((s, n), -1, dtype=np.int32)
+        """Slot of the transition that starts at each state for each agent (-1: none)."""
+        self.state = np.zeros(capacity, dtype=np.int32)
+        self.next_state = np.zeros(capacity, dtype=np.int32)
+        self.agent = np.zeros(capacity, dtype=np.uint8)
+        self.action = np.zeros(capacity, dtype=np.int8)
+        self.reward = np.zeros(capacity, dtype=np.float32)
+        self.discount = np.zeros(capacity, dtype=np.float32)
+        self.version = np.zeros(capacity, dtype=np.int64)
+        self.live = np.zeros(capacity, dtype=bool)
+        self.size = 0
+        """Live transitions."""
+
+    # ------------------------------------------------------------------ states
+    def write_states(self, state: StepState, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Store the states of batch rows `rows` in the next ring slots, recycling the oldest.
+
+        Returns:
+            (slots, generations, orphans): the slots and generations of the stored states, and the
+            live transition slots that started at a recycled state (the caller invalidates them).
+        """
+        if len(rows) > self.states:
+            raise ValueError(f"{len(rows)} states in one batch exceed the state ring of {self.states}")
+        slots = self.state_writer.claim(len(rows))
+        orphans = self._orphans(slots)
+        self.outgoing[slots] = -1
+        for name in _STATE_FIELDS:
+            getattr(self, name)[slots] = getattr(state, name)[rows]
+        return slots, self.state_writer.generation[slots], orphans
+
+    def _orphans(self, slots: np.ndarray) -> np.ndarray:
+        """Live transitions that start at state `slots` (about to be overwritten)."""
+        out = self.outgoing[slots]
+        has = out >= 0
+        t = out[has].astype(np.int64)
+        starts = np.broadcast_to(slots[:, None], out.shape)[has]
+        return np.unique(t[self.live[t] & (self.state[t] == starts)])
+
+    def states_alive(self, slots: np.ndarray, generations: np.ndarray) -> np.ndarray:
+        """Which (state slot, generation) references still name the stored state."""
+        return self.state_writer.is_current(slots, generations)
+
+    def gather_states(self, slots: np.ndarray) -> StepState:
+        """The states in `slots`, stacked along a new first axis."""
+        return StepState(*(getattr(self, name)[slots] for name in _STATE_FIELDS))
+
+    # ------------------------------------------------------------------ transitions
+    def write_transitions(self, slots: np.ndarray, **fields: np.ndarray) -> int:
+        """Write records into unique `slots`; `fields` are the record arrays of `_RECORD_FIELDS`.
+
+        Returns:
+            How many of the slots held a live transition (now evicted).
+        """
+        evicted = int(np.count_nonzero(self.live[slots]))
+        for name in _RECORD_FIELDS:
+            getattr(self, name)[slots] = fields[name]
+        self.live[slots] = True
+        self.size += len(slots) - evicted
+        self.outgoing[fields["state"], fields["agent"]] = slots
+        return evicted
+
+    def invalidate(self, slots: np.ndarray) -> None:
+        """Drop the live transitions in unique `slots`."""
+        self.size -= int(np.count_nonzero(self.live[slots]))
+        self.live[slots] = False
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes allocated by the state ring and the records."""
+        arrays = [getattr(self, name) for name in (*_STATE_FIELDS, *_RECORD_FIELDS, "outgoing", "live")]
+        return sum(a.nbytes for a in arrays) + self.state_writer.nbytes
+
+    @property
+    def bytes_per_transition(self) -> float:
+        """Allocated bytes / transition capacity."""
+        return self.nbytes / self.capacity

@@ -1,0 +1,79 @@
+"""Pictures of a paired evaluation: metrics over the mission, coverage KDE per method, final scores."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from distpatrol.viz.simulation import LAND  # noqa: E402
+
+#: Panels of the mission plot: metric key and axis label (paper Figs. 11-14).
+MISSION_PANELS = (("score", "$w \\times (\\omega_0 + \\omega_1)$"), ("r2", "$R^2$"))
+
+
+def _colours(n: int) -> np.ndarray:
+    """One tab10 colour per method."""
+    return plt.cm.tab10(np.arange(n) % 10)
+
+
+def render_mission(path: Path, curves: Mapping[str, Mapping[str, tuple[np.ndarray, np.ndarray]]], *, title: str) -> Path:
+    """Two panels, score and R² against the step: mean line and 95 % CI band per method.
+
+    curves[method][metric] = (mean, ci95 half-width), each shaped (T,).
+    """
+    fig, axes = plt.subplots(1, len(MISSION_PANELS), figsize=(12, 4.4), constrained_layout=True)
+    for ax, (key, label) in zip(axes, MISSION_PANELS):
+        for colour, (method, by_metric) in zip(_colours(len(curves)), curves.items()):
+            mean, half = by_metric[key]
+            x = np.arange(len(mean))
+            ax.plot(x, mean, color=colour, lw=1.5, label=method)
+            ax.fill_between(x, mean - half, mean + half, color=colour, alpha=0.25, lw=0)
+        ax.set_xlabel("step")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(title, fontsize=11)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def render_density(path: Path, mask: np.ndarray, densities: Mapping[str, np.ndarray], *, title: str) -> Path:
+    """One heat map per method of the monitoring intensity (KDE of visited positions), land in its colour."""
+    n = len(densities)
+    fig, axes = plt.subplots(1, n, figsize=(max(6.0, 4.6 * n), 4.6), constrained_layout=True, squeeze=False)
+    for ax, (method, density) in zip(axes[0], densities.items()):
+        ax.set_facecolor(LAND)
+        im = ax.imshow(np.ma.masked_where(~mask | np.isnan(density), density), cmap="inferno", interpolation="nearest")
+        ax.set_title(method, fontsize=10)
+        ax.set_xticks([])
+        ax.set_yticks([])
+        fig.colorbar(im, ax=ax, shrink=0.8, label="density")
+    fig.suptitle(title, fontsize=11)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def render_finals(path: Path, finals: Mapping[str, np.ndarray], *, ylabel: str, title: str) -> Path:
+    """Box plot of the per-episode final values of every method, the mean as a diamond."""
+    fig, ax = plt.subplots(figsize=(max(4.0, 1.6 * len(finals) + 1.5), 4.4), constrained_layout=True)
+    names = list(finals)
+    data = [np.asarray(finals[m], dtype=np.float64) for m in names]
+    box = ax.boxplot(data, patch_artist=True, showmeans=True, meanprops={"marker": "D", "markerfacecolor": "w", "markeredgecolor": "k"})
+    for patch, colour in zip(box["boxes"], _colours(len(names))):
+        patch.set_facecolor(colour)
+        patch.set_alpha(0.6)
+    ax.set_xticks(np.arange(1, len(names) + 1), names, rotation=20, ha="right", fontsize=8)
+    ax.set_ylabel(ylabel)
+    ax.grid(axis="y", alpha=0.3)
+    ax.set_title(title, fontsize=11)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
