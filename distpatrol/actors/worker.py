@@ -76,7 +76,7 @@ class EnvWorker:
 
     def _begin_episodes(self, index: np.ndarray) -> None:
         for b in index:
-            global_episode = self.episodes_started * self.n_workers + self.worker_id
+            global_episode = self.episodes_started * self.n_workers + self.worker_id % self.n_workers
             self.lake_epsilon[b] = epsilon_at(self.agent, global_episode, self.total_episodes)
             self.episodes_started += 1
         self.policy.epsilon[index] = self.lake_epsilon[index]

@@ -61,11 +61,8 @@ def run_paired(
     batch: int = 16,
     progress: Callable[[str], None] | None = None,
 ) -> dict[str, MethodLog]:
-    """Run `episodes` episodes of every method; episode i of every method uses seed + i.
-
-    Episodes run min(batch, remaining) at a time in an env built by make_env(B) (one env per
-    distinct B, shared by the methods); a method's policy is built once per env.
-    """
+    """Run `episodes` paired episodes of every method (episode i uses seed + i), min(batch, left) at a time."""
+    # one env per distinct batch size B, shared by the methods; a method's policy is built once per env
     if episodes < 1 or batch < 1:
         raise ValueError(f"episodes and batch must be >= 1, got episodes={episodes}, batch={batch}")
     if len(set(methods)) != len(methods):

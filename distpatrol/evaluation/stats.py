@@ -19,10 +19,7 @@ Z95 = 1.96
 
 
 def ci_factor(n: np.ndarray | int, *, normal: bool = False) -> np.ndarray:
-    """Half-width factor of a two-sided 95 % CI over n samples: Student t with n - 1 dof, or 1.96 if normal.
-
-    NaN where n < 2 (no spread to estimate).
-    """
+    """Factor of a two-sided 95 % CI half-width over n samples: t(n - 1), or 1.96 if normal; NaN for n < 2."""
     n = np.asarray(n, dtype=np.float64)
     dof = np.where(n >= 2, n - 1, 1.0)
     factor = np.full_like(n, Z95) if normal else stats.t.ppf(0.975, dof)
@@ -87,10 +84,7 @@ def wilcoxon_table(logs: Mapping[str, MethodLog], *, metrics: Sequence[str] = TE
 
 
 def coverage_density(mask: np.ndarray, positions: np.ndarray) -> np.ndarray:
-    """(H, W) Gaussian KDE (Scott's rule) of (K, 2) visited (row, col) positions on water cells, NaN on land.
-
-    Falls back to the normalised visit counts when the positions are too few or collinear for a KDE.
-    """
+    """(H, W) Scott's-rule Gaussian KDE of (K, 2) visited positions on water (NaN on land); counts if degenerate."""
     water = np.argwhere(mask)
     density = np.full(mask.shape, np.nan)
     points = np.asarray(positions, dtype=np.float64)

@@ -44,11 +44,8 @@ def evaluate(
     fleet_size: int | None = None,
     log: TextIO = sys.stderr,
 ) -> dict:
-    """Run cfg.evaluate.episodes paired episodes of every method; write CSVs, tables, PNGs and config to `out`.
-
-    fleet_size overrides env.n_agents (a policy trained with 4 agents may patrol with 2..8);
-    episodes overrides evaluate.episodes. Returns the summary written to summary.json.
-    """
+    """Paired episodes of every method written to `out` as CSVs, tables, PNGs and config; returns summary.json."""
+    # fleet_size overrides env.n_agents: the shared egocentric network trained with 4 agents patrols with 2..8
     from distpatrol.viz.evaluation import render_density, render_finals, render_mission
 
     overrides = []
@@ -165,7 +162,8 @@ def _markdown(summary: dict) -> str:
     lines = [
         f"# Evaluation: {summary['map']}, {summary['benchmark']}, {summary['n_agents']} agents",
         "",
-        f"{summary['episodes']} paired episodes (seeds {lo}..{hi}); final values as mean ± half-width of the {summary['ci']}.",
+        f"{summary['episodes']} paired episodes (seeds {lo}..{hi}); "
+        f"final values as mean ± half-width of the {summary['ci']}.",
         "",
         "| Method | " + " | ".join(TABLE_HEADERS[k] for k in SUMMARY_METRICS) + " |",
         "|---" * (len(SUMMARY_METRICS) + 1) + "|",
@@ -181,9 +179,8 @@ def _markdown(summary: dict) -> str:
         "|---|---|---|---|---|",
     ]
     for r in summary["wilcoxon"]:
-        lines.append(
-            f"| {TABLE_HEADERS[r['metric']]} | {r['method_a']} | {r['method_b']} | {r['mean_difference']:+.4f} | {r['p_value']:.3g} |"
-        )
+        pair = f"{TABLE_HEADERS[r['metric']]} | {r['method_a']} | {r['method_b']}"
+        lines.append(f"| {pair} | {r['mean_difference']:+.4f} | {r['p_value']:.3g} |")
     return "\n".join(lines) + "\n"
 
 

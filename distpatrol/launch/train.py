@@ -43,7 +43,7 @@ def train(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr) -> Path
     record = train_local(cfg, out, log=log, evaluate=greedy_evaluation)
     methods = [str(record.final_checkpoint), *REPORT_BASELINES]
     summary = evaluate(cfg, methods, out / "evaluation", episodes=cfg.train.eval_episodes, log=log)
-    baselines = {row["method"]: row["score"]["mean"] for row in summary["methods"] if not row["method"].startswith("dqn")}
+    baselines = {m: s["score"]["mean"] for m, s in summary["methods"].items() if not m.startswith("drl")}
     curve = render_training(
         out / "training.png", record.episodes, record.evaluations, record.updates, baselines=baselines,
         title=f"{cfg.env.benchmark}{' (dynamic)' if cfg.env.dynamic else ''}, {cfg.env.estimator}, {cfg.env.n_agents} agents",

@@ -151,7 +151,7 @@ class PrioritizedSampler:
         segment = total / batch_size
         mass = (np.arange(batch_size) + rng.random(batch_size)) * segment
         index = self.sums.find(mass)
-        q = self.sums.nodes[index + self.sums.size]
+        q = self.sums.levels[0][index]
         weight = (q / self.mins.root) ** (-float(beta))
         return index, weight.astype(np.float32)
 

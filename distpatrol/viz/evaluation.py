@@ -15,6 +15,8 @@ from distpatrol.viz.simulation import LAND  # noqa: E402
 
 #: Panels of the mission plot: metric key and axis label (paper Figs. 11-14).
 MISSION_PANELS = (("score", "$w \\times (\\omega_0 + \\omega_1)$"), ("r2", "$R^2$"))
+#: Heat maps per row of the coverage figure.
+DENSITY_COLUMNS = 3
 
 
 def _colours(n: int) -> np.ndarray:
@@ -23,10 +25,7 @@ def _colours(n: int) -> np.ndarray:
 
 
 def render_mission(path: Path, curves: Mapping[str, Mapping[str, tuple[np.ndarray, np.ndarray]]], *, title: str) -> Path:
-    """Two panels, score and R² against the step: mean line and 95 % CI band per method.
-
-    curves[method][metric] = (mean, ci95 half-width), each shaped (T,).
-    """
+    """Score and R² against the step: curves[method][metric] = (mean, CI half-width), a line and band each."""
     fig, axes = plt.subplots(1, len(MISSION_PANELS), figsize=(12, 4.4), constrained_layout=True)
     for ax, (key, label) in zip(axes, MISSION_PANELS):
         for colour, (method, by_metric) in zip(_colours(len(curves)), curves.items()):
@@ -45,12 +44,18 @@ def render_mission(path: Path, curves: Mapping[str, Mapping[str, tuple[np.ndarra
 
 
 def render_density(path: Path, mask: np.ndarray, densities: Mapping[str, np.ndarray], *, title: str) -> Path:
-    """One heat map per method of the monitoring intensity (KDE of visited positions), land in its colour."""
-    n = len(densities)
-    fig, axes = plt.subplots(1, n, figsize=(max(6.0, 4.6 * n), 4.6), constrained_layout=True, squeeze=False)
-    for ax, (method, density) in zip(axes[0], densities.items()):
+    """A heat map per method of the monitoring intensity (KDE of visited positions) on one colour scale."""
+    vmax = max(float(np.nanmax(d)) if np.isfinite(d).any() else 0.0 for d in densities.values()) or 1.0
+    cols = min(len(densities), DENSITY_COLUMNS)
+    rows = -(-len(densities) // cols)
+    size = (max(6.0, 4.6 * cols), 4.4 * rows + 0.4)
+    fig, axes = plt.subplots(rows, cols, figsize=size, constrained_layout=True, squeeze=False)
+    for ax in axes.ravel()[len(densities) :]:
+        ax.set_visible(False)
+    for ax, (method, density) in zip(axes.ravel(), densities.items()):
         ax.set_facecolor(LAND)
-        im = ax.imshow(np.ma.masked_where(~mask | np.isnan(density), density), cmap="inferno", interpolation="nearest")
+        shown = np.ma.masked_where(~mask | np.isnan(density), density)
+        im = ax.imshow(shown, cmap="inferno", vmin=0.0, vmax=vmax, interpolation="nearest")
         ax.set_title(method, fontsize=10)
         ax.set_xticks([])
         ax.set_yticks([])
@@ -66,7 +71,8 @@ def render_finals(path: Path, finals: Mapping[str, np.ndarray], *, ylabel: str, 
     fig, ax = plt.subplots(figsize=(max(4.0, 1.6 * len(finals) + 1.5), 4.4), constrained_layout=True)
     names = list(finals)
     data = [np.asarray(finals[m], dtype=np.float64) for m in names]
-    box = ax.boxplot(data, patch_artist=True, showmeans=True, meanprops={"marker": "D", "markerfacecolor": "w", "markeredgecolor": "k"})
+    mean_marker = {"marker": "D", "markerfacecolor": "w", "markeredgecolor": "k"}
+    box = ax.boxplot(data, patch_artist=True, showmeans=True, meanprops=mean_marker)
     for patch, colour in zip(box["boxes"], _colours(len(names))):
         patch.set_facecolor(colour)
         patch.set_alpha(0.6)

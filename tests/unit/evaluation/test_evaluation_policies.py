@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -67,15 +68,19 @@ def save_checkpoint(env, folder: Path) -> Path:
     return save_network(net, folder / POLICY_FILE, layout=env.cfg.observation)
 
 
-def test_a_checkpoint_path_builds_a_greedy_q_policy(env, tmp_path):
+@pytest.mark.parametrize("fleet", [2, 3, 6])
+def test_a_checkpoint_path_builds_a_greedy_q_policy_for_any_fleet(env, tmp_path, fleet):
     from distpatrol.agents.dqn.policy import QPolicy
 
-    file = save_checkpoint(env, tmp_path / "run" / "checkpoints" / "ep-10")
+    file = save_checkpoint(env, tmp_path / "run" / "checkpoints" / "ep-10")  # saved with the smoke fleet of 2
+    other = make_vec_env(replace(env.cfg, n_agents=fleet, start_separation=2.0), seed=0)
     for spec in (str(file), str(tmp_path / "run")):
-        policy = resolve(spec, env)
+        policy = resolve(spec, other)
         assert isinstance(policy, QPolicy) and (policy.epsilon == 0).all()
-        env.reset()
-        assert policy.act(env).shape == (env.batch, env.n_agents)
+        other.reset()
+        actions = policy.act(other)
+        assert actions.shape == (other.batch, fleet)
+        assert other.action_mask()[np.arange(other.batch)[:, None], np.arange(fleet), np.maximum(actions, 0)][actions >= 0].all()
 
 
 def test_labels_carry_the_estimator(tmp_path):

@@ -1,0 +1,97 @@
+"""Every planner returns only safe actions and keeps d_safe over whole episodes on random lakes; reruns repeat."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from distpatrol.agents.heuristics import PLANNERS, make_planner
+from distpatrol.env.fleet import FleetPlacementError
+from distpatrol.maps import random_lake
+from distpatrol.testing.envs import make_env
+
+SETTINGS = settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+cases = st.fixed_dictionaries(
+    {
+        "lake_seed": st.integers(0, 10_000),
+        "shape": st.sampled_from([(16, 16), (20, 28), (28, 28)]),
+        "seed": st.integers(0, 2**31),
+        "n_agents": st.integers(1, 5),
+        "d_safe": st.sampled_from([0.0, 1.5, 2.0, 3.0]),
+        "movement_length": st.integers(1, 3),
+    }
+)
+
+
+def _env(p, **extra):
+    """An env on a random lake with islands and channels, or None when the fleet does not fit."""
+    lake = random_lake(p["lake_seed"], p["shape"], n_islands=2)
+    try:
+        env = make_env(
+            lake.mask, seed=p["seed"], batch=3, n_agents=p["n_agents"], d_safe=p["d_safe"],
+            start_separation=p["d_safe"], movement_length=p["movement_length"], max_distance=40.0, **extra,
+        )
+        env.reset()
+    except FleetPlacementError:
+        return None
+    return env
+
+
+def _run(env, policy) -> list[np.ndarray]:
+    """Play the episode to its end, checking every action; returns the actions taken."""
+    taken, d2 = [], env.cfg.d_safe**2 - 1e-9
+    while env.active.any():
+        actions = np.asarray(policy.act(env))
+        assert actions.shape == (env.batch, env.n_agents)
+        actions = np.where(env.active, actions, -1)
+        moving = actions >= 0
+        b, i = np.nonzero(moving)
+        pos = env.positions[b, i].astype(np.int64)
+        assert env.moves.complete[pos[:, 0], pos[:, 1], actions[b, i]].all(), "a move leaves the water"
+        env.step(actions)
+        gap = env.positions[:, :, None, :].astype(np.int64) - env.positions[:, None, :, :]
+        dist2 = (gap**2).sum(axis=3) + np.where(np.eye(env.n_agents, dtype=bool), np.inf, 0.0)
+        assert (dist2 >= d2).all(), "two agents closer than d_safe"
+        taken.append(actions)
+    return taken
+
+
+@pytest.mark.parametrize("name", PLANNERS)
+@SETTINGS
+@given(p=cases)
+def test_planner_is_safe_over_episodes(name, p):
+    """Whole paths in water and pairwise distance >= d_safe after every step, until every agent stops."""
+    env = _env(p)
+    if env is None:
+        return
+    try:
+        policy = make_planner(name, env, seed=p["seed"] % 100, vrp_time_limit_s=0.05)
+        _run(env, policy)
+    except ValueError as err:  # VRP: random starts split by an island or a channel from agent 0's lattice
+        assert name == "vrp" and "not reachable by whole moves" in str(err)
+
+
+@pytest.mark.parametrize("name", ["greedy", "lawnmower", "nrpp"])
+def test_planner_repeats_under_seed(name):
+    """The same env seed and planner seed give the same actions, episode after episode."""
+    p = {"lake_seed": 7, "shape": (20, 28), "seed": 3, "n_agents": 3, "d_safe": 2.0, "movement_length": 2}
+    runs = []
+    for _ in range(2):
+        env = _env(p)
+        policy = make_planner(name, env, seed=5)
+        first = _run(env, policy)
+        env.reset()
+        policy.reset(np.arange(env.batch))
+        runs.append(first + _run(env, policy))
+    assert len(runs[0]) == len(runs[1])
+    assert all((a == b).all() for a, b in zip(*runs))
+
+
+def test_unknown_planner_lists_the_names():
+    """make_planner rejects an unknown name and says which exist."""
+    env = make_env(np.pad(np.ones((6, 6), bool), 1), batch=1, n_agents=1)
+    with pytest.raises(ValueError, match="greedy, vrp, lawnmower, nrpp"):
+        make_planner("astar", env)
