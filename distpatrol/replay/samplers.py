@@ -145,13 +145,10 @@ class PrioritizedSampler:
 
     def sample(self, batch_size: int, beta: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Stratified proportional draw with IS weights (q_i / q_min)^-beta (needs a live slot)."""
-        total = self.sums.root
-        if total <= 0.0:
+        if not self.sums.root > 0.0:
             raise ValueError("no live slot to sample")
-        segment = total / batch_size
-        mass = (np.arange(batch_size) + rng.random(batch_size)) * segment
-        index = self.sums.find(mass)
-        q = self.sums.levels[0][index]
+        index = self.sums.find((np.arange(batch_size) + rng.random(batch_size)) / batch_size)
+        q = self.sums.padded[index]
         weight = (q / self.mins.root) ** (-float(beta))
         return index, weight.astype(np.float32)
 

@@ -14,6 +14,22 @@ _STATE_FIELDS = ("idleness", "estimate", "positions", "active", "trail")
 _RECORD_FIELDS = ("state", "next_state", "agent", "action", "reward", "discount", "version")
 
 
+def state_dtype(n_agents: int, height: int, width: int, trail_length: int) -> np.dtype:
+    """The packed record of one lake-step state (the StepState fields of one lake): 2 H W + 5 N + 4 N T bytes.
+
+    The int16 fields come right after the even-sized maps, so they stay 2-byte aligned.
+    """
+    return np.dtype(
+        [
+            ("idleness", np.uint8, (height, width)),
+            ("estimate", np.uint8, (height, width)),
+            ("positions", np.int16, (n_agents, 2)),
+            ("trail", np.int16, (n_agents, trail_length, 2)),
+            ("active", np.bool_, (n_agents,)),
+        ]
+    )
+
+
 def state_slots(capacity: int, n_agents: int) -> int:
     """Size of the state ring for `capacity` agent-transitions of fleets of `n_agents`.
 
@@ -59,11 +75,8 @@ class Storage:
         s, n = self.states, n_agents
         self.state_writer = RoundRobinWriter(s)
         """Picks state slots; its generations tell whether a (slot, generation) reference still holds."""
-        self.idleness = np.zeros((s, height, width), dtype=np.uint8)
-        self.estimate = np.zeros((s, height, width), dtype=np.uint8)
-        self.positions = np.zeros((s, n, 2), dtype=np.int16)
-        self.active = np.zeros((s, n), dtype=bool)
-        self.trail = np.zeros((s, n, trail_length, 2), dtype=np.int16)
+        self.records = np.zeros(s, dtype=state_dtype(n, height, width, trail_length))
+        """One contiguous record per state, so a sampled state is one memory block."""
         self.outgoing = np.full((s, n), -1, dtype=np.int32)
         """Slot of the transition that starts at each state for each agent (-1: none)."""
         self.state = np.zeros(capacity, dtype=np.int32)
@@ -91,7 +104,7 @@ class Storage:
         orphans = self._orphans(slots)
         self.outgoing[slots] = -1
         for name in _STATE_FIELDS:
-            getattr(self, name)[slots] = getattr(state, name)[rows]
+            self.records[name][slots] = getattr(state, name)[rows]
         return slots, self.state_writer.generation[slots], orphans
 
     def _orphans(self, slots: np.ndarray) -> np.ndarray:
@@ -107,8 +120,10 @@ class Storage:
         return self.state_writer.is_current(slots, generations)
 
     def gather_states(self, slots: np.ndarray) -> StepState:
-        """The states in `slots`, stacked along a new first axis."""
-        return StepState(*(getattr(self, name)[slots] for name in _STATE_FIELDS))
+        """The states in `slots`, stacked along a new first axis (field views of one gathered block)."""
+        rows = self.records.view(np.uint8).reshape(self.states, -1)[slots]  # plain row gather: the fast path
+        records = rows.view(self.records.dtype)[:, 0]
+        return StepState(*(records[name] for name in _STATE_FIELDS))
 
     # ------------------------------------------------------------------ transitions
     def write_transitions(self, slots: np.ndarray, **fields: np.ndarray) -> int:
@@ -133,7 +148,7 @@ class Storage:
     @property
     def nbytes(self) -> int:
         """Bytes allocated by the state ring and the records."""
-        arrays = [getattr(self, name) for name in (*_STATE_FIELDS, *_RECORD_FIELDS, "outgoing", "live")]
+        arrays = [getattr(self, name) for name in ("records", *_RECORD_FIELDS, "outgoing", "live")]
         return sum(a.nbytes for a in arrays) + self.state_writer.nbytes
 
     @property

@@ -1,20 +1,19 @@
-"""Shallow segment trees in float64 with vectorised updates: sums for sampling, minima for IS weights."""
+"""Two-level segment trees in float64 with vectorised updates: sums for sampling, minima for IS weights."""
 
 from __future__ import annotations
 
 import numpy as np
 
-#: Children per node: 200,000 leaves need 4 levels above them, so a batch update is a few numpy calls.
-BRANCHING = 32
+#: Leaves per block. A draw costs a running sum over capacity / BLOCK block values plus a search
+#: inside one block of BLOCK leaves; 64 balances the two for 10^5..10^6 leaves.
+BLOCK = 64
 
 
 class SegmentTree:
-    """A B-ary tree over `capacity` leaves whose nodes hold `op` of their children.
+    """Leaves in blocks of B, each block holding `op` of its leaves, and the root `op` of the blocks.
 
-    `levels[0]` holds the leaves and `levels[-1]` the root; node i of level l has children
-    B i .. B i + B - 1 of level l - 1. Every level below the root is padded with `neutral` to a
-    multiple of B. Parents are recomputed from all their children (never by adding a delta), so
-    sums carry no drift.
+    Block values are recomputed from all their leaves on every update (never by adding a delta), so
+    sums carry no drift. Two levels keep a batch update to two numpy gathers.
 
     Examples:
         >>> tree = SegmentTree(5, np.minimum, np.inf)
@@ -23,77 +22,69 @@ class SegmentTree:
         0.5
     """
 
-    def __init__(self, capacity: int, op: np.ufunc, neutral: float, branching: int = BRANCHING):
+    def __init__(self, capacity: int, op: np.ufunc, neutral: float, block: int = BLOCK):
         """Args:
         capacity: number of leaves.
-        op: binary ufunc whose `reduce` combines children (np.add, np.minimum).
+        op: binary ufunc whose `reduce` combines values (np.add, np.minimum).
         neutral: value of an empty leaf (0 for sums, +inf for minima).
-        branching: children per node.
+        block: leaves per block.
         """
-        if capacity < 1 or branching < 2:
-            raise ValueError(f"need capacity >= 1 and branching >= 2, got {capacity}, {branching}")
-        self.capacity, self.op, self.branching = capacity, op, branching
-        self.levels: list[np.ndarray] = []
-        size = capacity
-        while True:
-            nodes = -(-size // branching)
-            self.levels.append(np.full(nodes * branching, neutral, dtype=np.float64))
-            if nodes == 1:
-                break
-            size = nodes
-        self.levels.append(np.full(1, neutral, dtype=np.float64))
+        if capacity < 1 or block < 1:
+            raise ValueError(f"need capacity >= 1 and block >= 1, got {capacity}, {block}")
+        self.capacity, self.op, self.block = capacity, op, block
+        blocks = -(-capacity // block)
+        self.padded = np.full(blocks * block, neutral, dtype=np.float64)
+        self.blocks = np.full(blocks, neutral, dtype=np.float64)
 
     @property
     def root(self) -> float:
         """`op` over every leaf."""
-        return self.levels[-1][0]
+        return self.op.reduce(self.blocks)
 
     @property
     def leaves(self) -> np.ndarray:
         """A view of the `capacity` leaf values."""
-        return self.levels[0][: self.capacity]
+        return self.padded[: self.capacity]
 
     @property
     def nbytes(self) -> int:
-        """Bytes held by the nodes."""
-        return sum(level.nbytes for level in self.levels)
+        """Bytes held by leaves and blocks."""
+        return self.padded.nbytes + self.blocks.nbytes
 
     def update(self, index: np.ndarray, values: np.ndarray) -> None:
-        """Set leaves `index` to `values` and recompute their ancestors (a repeated index keeps one value)."""
-        node = np.asarray(index, dtype=np.int64)
-        self.levels[0][node] = values
-        for below, level in zip(self.levels[:-1], self.levels[1:]):
-            node = node // self.branching
-            level[node] = self.op.reduce(below.reshape(-1, self.branching)[node], axis=1)
+        """Set leaves `index` to `values` and recompute their blocks (a repeated index keeps one value)."""
+        index = np.asarray(index, dtype=np.int64)
+        self.padded[index] = values
+        touched = index // self.block
+        self.blocks[touched] = self.op.reduce(self.padded.reshape(-1, self.block)[touched], axis=1)
 
 
 class SumTree(SegmentTree):
-    """Sums of non-negative leaf masses, with vectorised prefix-sum search."""
+    """Sums of non-negative leaf masses, with a vectorised prefix-sum search."""
 
-    def __init__(self, capacity: int, branching: int = BRANCHING):
-        super().__init__(capacity, np.add, 0.0, branching)
+    def __init__(self, capacity: int, block: int = BLOCK):
+        super().__init__(capacity, np.add, 0.0, block)
 
-    def find(self, mass: np.ndarray) -> np.ndarray:
-        """For each prefix mass u in [0, root), the leaf j with sum(leaves[:j]) <= u < sum(leaves[:j+1]).
+    def find(self, fraction: np.ndarray) -> np.ndarray:
+        """For each f in [0, 1), the leaf j with prefix(j) <= f * total < prefix(j + 1).
 
-        The descent never enters a child of zero mass, so a zero leaf is never returned, even when
-        rounding pushes u to or past a node's total (it then takes the first child that reaches it).
+        prefix(j) is the mass of leaves 0..j-1. A block, then a leaf, is taken only where the running
+        sum rises, so a zero-mass leaf is never returned, even when rounding pushes a draw to or past
+        a block's total (it then takes the first leaf that reaches it). Needs a positive total.
 
         Args:
-            mass: (S,) prefix masses.
+            fraction: (S,) fractions of the total mass.
 
         Returns:
             (S,) int64 leaf indices.
         """
-        b = self.branching
-        u = np.array(mass, dtype=np.float64)
-        node = np.zeros(len(u), dtype=np.int64)
-        rows = np.arange(len(u))
-        for level in reversed(self.levels[:-1]):
-            children = level.reshape(-1, b)[node]
-            cum = np.cumsum(children, axis=1)
-            # children past the last one with mass repeat the node's total and are never counted
-            child = np.count_nonzero((cum <= u[:, None]) & (cum < cum[:, -1:]), axis=1)
-            u -= np.where(child > 0, cum[rows, child - 1], 0.0)
-            node = node * b + child
-        return node
+        running = np.cumsum(self.blocks)
+        total = running[-1]
+        u = np.asarray(fraction, dtype=np.float64) * total
+        first_full = np.searchsorted(running, total, side="left")
+        block = np.minimum(np.searchsorted(running, u, side="right"), first_full)
+        u = u - np.where(block > 0, running[block - 1], 0.0)
+        within = np.cumsum(self.padded.reshape(-1, self.block)[block], axis=1)
+        # leaves past the last one with mass repeat the block's total and are never counted
+        leaf = np.count_nonzero((within <= u[:, None]) & (within < within[:, -1:]), axis=1)
+        return block * self.block + leaf

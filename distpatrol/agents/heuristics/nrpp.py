@@ -22,7 +22,7 @@ class NRPPlanner:
         self.seed = seed
         self.heading = np.zeros((env.batch, env.n_agents), dtype=np.int64)
         """(B, N): the current heading of every agent."""
-        self._rngs = [lake_rng(seed, s) for s in env.episode_seeds]
+        self._rngs: list[np.random.Generator | None] = [None] * env.batch
         self._watch = EpisodeWatch()
 
     def reset(self, index: np.ndarray) -> None:

@@ -65,8 +65,11 @@ def test_agent_follows_its_route_in_order():
     while env.active.any():
         env.step(planner.act(env))
         path.append(tuple(int(x) for x in env.positions[0, 0]))
-    cycle = [tuple(c) for c in planner.tour_cells(0)[0][:-1].tolist()]
-    laps = int(np.floor(env.cfg.max_distance / (2.0 * len(cycle))))  # every hop is 2 cells on this lattice
+    tour = planner.tour_cells(0)[0]
+    gap = np.abs(np.diff(tour, axis=0))
+    length = (gap.max(axis=1) + (np.sqrt(2.0) - 1.0) * gap.min(axis=1)).sum()  # open water: octile distances
+    cycle = [tuple(c) for c in tour[:-1].tolist()]
+    laps = int(env.cfg.max_distance // length)
     wanted = iter(cycle * laps)
     target = next(wanted)
     for cell in path:
