@@ -10,3 +10,19 @@ simulate:
   epsilon: 0.3
 run:
   name: smoke
+replay:
+  capacity: 5000
+  min_size: 64
+learner:
+  batch_size: 32
+  threads: 1
+  target_period: 2
+train:
+  episodes: 6
+  updates_per_step: 1.0
+  eval_every: 3
+  eval_episodes: 2
+  checkpoint_every: 3
+evaluate:
+  episodes: 2
+  vrp_time_limit_s: 0.2

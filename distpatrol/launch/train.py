@@ -71,7 +71,7 @@ def _report_text(cfg: ExperimentConfig, record: TrainLog, out: Path, curve: Path
         "",
         f"## Final evaluation ({summary['episodes']} paired episodes; lower score is better)",
         "",
-        (out / "evaluation" / "summary.md").read_text().strip(),
+        (out / "evaluation" / "summary.md").read_text().split("\n", 1)[1].strip(),
         "",
     ]
     return "\n".join(lines) + "\n"

@@ -48,14 +48,19 @@ class NStepStreams:
     completes with next state t + k and discount gamma^k when k reaches n; with discount 0 when
     the agent terminates; and, bootstrapping from the stream's last state with gamma^k, when the
     agent has no transition in a batch (it stopped, e.g. truncated), when the stream starts a new
-    episode, or when the stream breaks (a sequence gap or a restarted worker).
+    episode, or when the stream breaks (a sequence gap or a restarted worker). With n = 1 nothing
+    is ever pending.
     """
+
+    _GROWN = ("last_slot", "last_generation", "steps", "k", "slot", "generation", "action", "version", "reward")
 
     def __init__(self, n_agents: int, n_step: int, gamma: float):
         self.n_agents, self.n_step, self.gamma = n_agents, n_step, float(gamma)
         self.lake_streams: dict[int, np.ndarray] = {}
         """worker -> stream id of each of its lakes (-1: not seen yet)."""
         self.count = 0
+        self.pending = 0
+        """Occupied pending entries over all streams."""
         self.last_slot = np.zeros(0, dtype=np.int64)
         """State slot of each stream's last stored state (-1: none, the next state starts afresh)."""
         self.last_generation = np.zeros(0, dtype=np.int64)
@@ -70,20 +75,20 @@ class NStepStreams:
         self.version = np.zeros(shape, dtype=np.int64)
         self.reward = np.zeros(shape, dtype=np.float64)
 
-    _GROWN = ("last_slot", "last_generation", "steps", "k", "slot", "generation", "action", "version", "reward")
-
     def ids(self, worker: int, lakes: np.ndarray) -> np.ndarray:
         """Stream ids of `lakes` of `worker`, creating the unseen ones."""
         lakes = np.asarray(lakes, dtype=np.int64)
         table = self.lake_streams.get(worker, np.zeros(0, dtype=np.int64))
         if len(lakes) and lakes.max() >= len(table):
             table = np.concatenate([table, np.full(lakes.max() + 1 - len(table), -1, dtype=np.int64)])
-        new = np.unique(lakes[table[lakes] < 0])
-        if len(new):
+            self.lake_streams[worker] = table
+        ids = table[lakes]
+        if (ids < 0).any():
+            new = np.unique(lakes[ids < 0])
             table[new] = np.arange(self.count, self.count + len(new))
             self._grow(self.count + len(new))
-        self.lake_streams[worker] = table
-        return table[lakes]
+            ids = table[lakes]
+        return ids
 
     def _grow(self, count: int) -> None:
         """Make room for `count` streams (doubling the arrays when full)."""
@@ -102,19 +107,21 @@ class NStepStreams:
         table = self.lake_streams.get(worker, np.zeros(0, dtype=np.int64))
         return table[table >= 0]
 
-    def flush(self, streams: np.ndarray, agents: np.ndarray) -> Completed:
-        """Complete the pending transitions of `agents` ((len(streams), N) mask) from each stream's last state."""
+    def flush(self, streams: np.ndarray, agents: np.ndarray, out: list[Completed]) -> None:
+        """Complete, into `out`, the pending transitions of `agents` ((len(streams), N) mask) from the last states."""
+        if not self.pending:
+            return
         i, a, j = np.nonzero((self.k[streams] > 0) & agents[..., None])
-        s = streams[i]
-        k = self.k[s, a, j]
-        self.k[s, a, j] = 0
-        return self._completed(s, a, j, self.last_slot[s], self.last_generation[s], self.gamma**k)
+        if len(i):
+            s = streams[i]
+            discount = self.gamma ** self.k[s, a, j]
+            out.append(self._complete(s, a, j, self.last_slot[s], self.last_generation[s], discount))
 
     def advance(
         self, streams: np.ndarray, slots: np.ndarray, generations: np.ndarray, batch: StepBatch,
-        rows: np.ndarray, valid: np.ndarray,
-    ) -> Completed:
-        """Add batch rows `rows` (streams `streams`, new states in `slots`) and collect their rewards.
+        rows: np.ndarray, valid: np.ndarray, out: list[Completed],
+    ) -> None:
+        """Take the transitions of batch rows `rows` (streams `streams`, new states in `slots`) into `out` or pending.
 
         Args:
             streams: (R,) stream ids with a previous state.
@@ -122,39 +129,53 @@ class NStepStreams:
             batch: the StepBatch.
             rows: (R,) rows of the batch.
             valid: (R, N) the agent transitions that exist.
-
-        Returns:
-            The transitions completed by this step (k = n, or the agent terminated).
+            out: receives the transitions this step completes (k = n, or the agent terminated).
         """
         r, a = np.nonzero(valid)
-        s = streams[r]
-        rewards = batch.rewards[rows[r], a].astype(np.float64)
-        k = self.k[s, a]
-        pending = k > 0
-        self.reward[s, a] += np.where(pending, self.gamma**k * rewards[:, None], 0.0)
-        self.k[s, a] += pending
-        j = self.steps[s] % self.n_step
-        self.k[s, a, j] = 1
-        self.reward[s, a, j] = rewards
-        self.slot[s, a, j] = self.last_slot[s]
-        self.generation[s, a, j] = self.last_generation[s]
-        self.action[s, a, j] = batch.actions[rows[r], a]
-        self.version[s, a, j] = batch.version
+        s, row = streams[r], rows[r]
+        reward = batch.rewards[row, a].astype(np.float64)
+        terminated = batch.terminated[row, a]
+        if self.pending:
+            self._collect(s, a, reward, terminated, slots[r], generations[r], out)
+        now = terminated | (self.n_step == 1)
+        if now.any():
+            out.append(
+                Completed(
+                    state=self.last_slot[s[now]], state_generation=self.last_generation[s[now]],
+                    next_state=slots[r[now]], next_generation=generations[r[now]], agent=a[now].astype(np.uint8),
+                    action=batch.actions[row[now], a[now]], reward=reward[now].astype(np.float32),
+                    discount=np.where(terminated[now], 0.0, self.gamma).astype(np.float32),
+                    version=np.full(int(now.sum()), batch.version, dtype=np.int64),
+                )
+            )
+        later = ~now
+        if later.any():
+            s, a, row = s[later], a[later], row[later]
+            j = self.steps[s] % self.n_step
+            self.k[s, a, j] = 1
+            self.reward[s, a, j] = reward[later]
+            self.slot[s, a, j] = self.last_slot[s]
+            self.generation[s, a, j] = self.last_generation[s]
+            self.action[s, a, j] = batch.actions[row, a]
+            self.version[s, a, j] = batch.version
+            self.pending += len(s)
         self.steps[streams] += 1
-        self.last_slot[streams] = slots
-        self.last_generation[streams] = generations
-        terminated = batch.terminated[rows[r], a]
+        self.restart(streams, slots, generations)
+
+    def _collect(self, s, a, reward, terminated, next_slot, next_generation, out: list[Completed]) -> None:
+        """Add this step's reward to the older pending entries of agents (s, a); complete those that are done."""
         k = self.k[s, a]
-        done = (k == self.n_step) | ((k > 0) & terminated[:, None])
-        e, j = np.nonzero(done)
-        k = k[e, j]
-        discount = np.where(terminated[e], 0.0, self.gamma**k)
-        s, a = s[e], a[e]
-        self.k[s, a, j] = 0
-        return self._completed(s, a, j, self.last_slot[s], self.last_generation[s], discount)
+        held = k > 0
+        self.reward[s, a] += np.where(held, self.gamma**k * reward[:, None], 0.0)
+        k += held
+        self.k[s, a] = k
+        e, j = np.nonzero(held & ((k == self.n_step) | terminated[:, None]))
+        if len(e):
+            discount = np.where(terminated[e], 0.0, self.gamma ** k[e, j])
+            out.append(self._complete(s[e], a[e], j, next_slot[e], next_generation[e], discount))
 
     def restart(self, streams: np.ndarray, slots: np.ndarray, generations: np.ndarray) -> None:
-        """Make new states the last states of `streams`, with nothing pending before them."""
+        """Make new states the last states of `streams`."""
         self.last_slot[streams] = slots
         self.last_generation[streams] = generations
 
@@ -162,8 +183,10 @@ class NStepStreams:
         """Drop the last states of `streams`, so their next transitions are not linked to them."""
         self.last_slot[streams] = -1
 
-    def _completed(self, s, a, j, next_slot, next_generation, discount) -> Completed:
-        """The completed entries (s, a, j) as transitions ending at `next_slot`."""
+    def _complete(self, s, a, j, next_slot, next_generation, discount) -> Completed:
+        """Empty the pending entries (s, a, j) and return them as transitions ending at `next_slot`."""
+        self.k[s, a, j] = 0
+        self.pending -= len(s)
         return Completed(
             state=self.slot[s, a, j], state_generation=self.generation[s, a, j],
             next_state=next_slot, next_generation=next_generation, agent=a.astype(np.uint8),
@@ -239,42 +262,42 @@ class ReplayBuffer:
         streams = self.streams
         ids = streams.ids(batch.worker, batch.lakes)
         done = self._check_seq(batch.worker, batch.seq)
-        first = np.asarray(batch.first, dtype=bool)
-        linked = ~first & (streams.last_slot[ids] >= 0)
+        linked = ~np.asarray(batch.first, dtype=bool) & (streams.last_slot[ids] >= 0)
         valid = np.asarray(batch.valid, dtype=bool) & linked[:, None]
-        done.append(streams.flush(ids, ~valid))
-        moved = linked & valid.any(axis=1)
-        rows = np.flatnonzero(~linked | moved)  # linked lakes with no transition are idle: nothing to store
+        streams.flush(ids, ~valid, done)
+        moved = valid.any(axis=1)
+        rows = np.flatnonzero(~linked | moved)  # a linked lake without transitions is idle: nothing to store
         slots, generations, orphans = self.storage.write_states(batch.state, rows)
         self._drop(orphans)
-        stored = np.zeros(len(ids), dtype=np.int64)
-        stored[rows] = np.arange(len(rows))
-        fresh = rows[~linked[rows]]
-        streams.restart(ids[fresh], slots[stored[fresh]], generations[stored[fresh]])
-        go = np.flatnonzero(moved)
-        done.append(streams.advance(ids[go], slots[stored[go]], generations[stored[go]], batch, go, valid[go]))
-        return self._insert(Completed.concat(done))
+        fresh, go = ~linked[rows], moved[rows]
+        if fresh.any():
+            streams.restart(ids[rows[fresh]], slots[fresh], generations[fresh])
+        if go.any():
+            streams.advance(ids[rows[go]], slots[go], generations[go], batch, rows[go], valid[rows[go]], done)
+        return self._insert(done[0] if len(done) == 1 else Completed.concat(done)) if done else 0
 
     def _check_seq(self, worker: int, seq: int) -> list[Completed]:
         """Count missing sequence numbers; a gap or a restarted worker breaks its streams (flushed, unlinked)."""
         expected = self.next_seq.get(worker, 0)
         self.next_seq[worker] = seq + 1
-        if seq == expected:
-            return []
-        self.gaps += max(0, seq - expected)
-        streams = self.streams.worker_streams(worker)
-        done = self.streams.flush(streams, np.ones((len(streams), self.streams.n_agents), dtype=bool))
-        self.streams.forget(streams)
-        return [done]
+        done: list[Completed] = []
+        if seq != expected:
+            self.gaps += max(0, seq - expected)
+            streams = self.streams.worker_streams(worker)
+            self.streams.flush(streams, np.ones((len(streams), self.streams.n_agents), dtype=bool), done)
+            self.streams.forget(streams)
+        return done
 
     def _insert(self, done: Completed) -> int:
         """Write the completed transitions whose states are still stored, oldest first."""
         storage = self.storage
         alive = storage.states_alive(done.state, done.state_generation)
         alive &= storage.states_alive(done.next_state, done.next_generation)
-        done = done.select(alive)
+        if not alive.all():
+            done = done.select(alive)
         overflow = max(0, len(done) - self.capacity)
-        done = done.select(slice(overflow, None))
+        if overflow:
+            done = done.select(slice(overflow, None))
         slots = self.writer.claim(len(done))
         self.evicted += overflow + storage.write_transitions(
             slots, state=done.state, next_state=done.next_state, agent=done.agent, action=done.action,

@@ -29,7 +29,10 @@ class RoundRobinWriter:
         """The next `n` slots in ring order (repeating when n > capacity), their generations bumped."""
         slots = (self.cursor + np.arange(n, dtype=np.int64)) % self.capacity
         self.cursor += n
-        np.add.at(self.generation, slots, 1)
+        if n <= self.capacity:
+            self.generation[slots] += 1
+        else:
+            np.add.at(self.generation, slots, 1)
         return slots
 
     def invalidate(self, slots: np.ndarray) -> None:
