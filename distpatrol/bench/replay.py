@@ -77,8 +77,9 @@ def _measure(replay, batches: Iterator[StepBatch], rng: np.random.Generator, bat
     inserted, t0 = 0, time.perf_counter()
     while (insert_s := time.perf_counter() - t0) < seconds:
         inserted += replay.add(next(batches))
-    while len(replay) < replay.capacity:
-        replay.add(next(batches))
+    topped = 0
+    while len(replay) < replay.capacity and topped < 3 * replay.capacity:
+        topped += replay.add(next(batches))
     cycles, t0 = 0, time.perf_counter()
     while (sample_s := time.perf_counter() - t0) < seconds:
         replay.sample_and_update(batch_size, rng)
@@ -173,7 +174,8 @@ class _Cpprb:
         rows |= {f"next_{name}": getattr(batch.state, name)[lake] for name in self.state_fields}
         self.buffer.add(
             **rows, agent=agent, action=batch.actions[lake, agent], reward=batch.rewards[lake, agent],
-            discount=np.where(batch.terminated[lake, agent], 0.0, self.gamma), version=np.full(len(lake), batch.version),
+            discount=np.where(batch.terminated[lake, agent], 0.0, self.gamma),
+            version=np.full(len(lake), batch.version),
         )
         return len(lake)
 

@@ -266,11 +266,13 @@ class ReplayBuffer:
         valid = np.asarray(batch.valid, dtype=bool) & linked[:, None]
         streams.flush(ids, ~valid, done)
         moved = valid.any(axis=1)
-        rows = np.flatnonzero(~linked | moved)  # a linked lake without transitions is idle: nothing to store
+        # a finished lake waiting for its reset (no transition in, no active agent) adds nothing to store
+        rows = np.flatnonzero(~linked | moved | batch.state.active.any(axis=1))
         slots, generations, orphans = self.storage.write_states(batch.state, rows)
         self._drop(orphans)
-        fresh, go = ~linked[rows], moved[rows]
-        if fresh.any():
+        go = moved[rows]
+        if not go.all():
+            fresh = ~go
             streams.restart(ids[rows[fresh]], slots[fresh], generations[fresh])
         if go.any():
             streams.advance(ids[rows[go]], slots[go], generations[go], batch, rows[go], valid[rows[go]], done)
@@ -328,16 +330,16 @@ class ReplayBuffer:
         index, weight = self.sampler.sample(batch_size, beta, self.rng)
         self.limiter.sample(batch_size)
         self.sampled += batch_size
-        s = self.storage
+        records, state, next_state = self.storage.read(index)
         return Sample(
             info=SampleInfo(index=index, generation=self.writer.generation[index], weight=weight),
-            state=s.gather_states(s.state[index]),
-            next_state=s.gather_states(s.next_state[index]),
-            agent=s.agent[index].astype(np.int64),
-            action=s.action[index].astype(np.int64),
-            reward=s.reward[index],
-            discount=s.discount[index],
-            version=s.version[index],
+            state=state,
+            next_state=next_state,
+            agent=records["agent"],
+            action=records["action"],
+            reward=records["reward"],
+            discount=records["discount"],
+            version=records["version"],
         )
 
     def update_priorities(self, index: np.ndarray, generation: np.ndarray, priorities: np.ndarray) -> int:
@@ -351,9 +353,12 @@ class ReplayBuffer:
         """
         index = np.asarray(index, dtype=np.int64)
         priorities = np.asarray(priorities, dtype=np.float64)
-        if not np.isfinite(priorities).all() or (priorities < 0).any():
+        if len(priorities) and not (priorities.min() >= 0.0 and priorities.max() < np.inf):  # NaN fails too
             raise ValueError("priorities must be finite and >= 0")
         current = self.writer.is_current(index, np.asarray(generation, dtype=np.int64))
+        if current.all():
+            self.sampler.update(index, priorities)
+            return len(index)
         self.sampler.update(index[current], priorities[current])
         return int(np.count_nonzero(current))
 

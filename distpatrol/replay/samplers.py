@@ -6,7 +6,7 @@ from typing import Protocol
 
 import numpy as np
 
-from distpatrol.replay.sum_tree import SegmentTree, SumTree
+from distpatrol.replay.sum_tree import SumTree
 
 
 class Sampler(Protocol):
@@ -92,15 +92,15 @@ class UniformSampler:
 class PrioritizedSampler:
     """Proportional prioritization (Schaul et al. 2015): P(i) = q_i / sum_k q_k with q_i = (p_i + eps)^alpha.
 
-    A sum tree holds q (0 for dead slots) and a min tree holds q of live slots (+inf for dead
-    ones). A batch of S takes one uniform draw in each of S equal segments of the total mass. The
-    importance weight (M P(i))^-beta, normalised by the largest possible one, (M P_min)^-beta,
-    reduces to (q_i / q_min)^-beta. New slots enter with the largest p + eps seen so far (at least 1).
+    A sum tree holds q (0 for dead slots) and its smallest positive leaf. A batch of S takes one
+    uniform draw in each of S equal segments of the total mass. The importance weight
+    (M P(i))^-beta, normalised by the largest possible one, (M P_min)^-beta, reduces to
+    (q_i / q_min)^-beta. New slots enter with the largest p + eps seen so far (at least 1).
 
     Examples:
-        >>> s = PrioritizedSampler(4, alpha=1.0, eps=0.0)
+        >>> s = PrioritizedSampler(4, alpha=1.0, eps=1.0)
         >>> s.add(np.arange(2))
-        >>> s.update(np.array([0, 1]), np.array([1.0, 3.0]))
+        >>> s.update(np.array([0, 1]), np.array([0.0, 2.0]))
         >>> s.probabilities()[:2].tolist()
         [0.25, 0.75]
         >>> index, weight = s.sample(2, 1.0, np.random.default_rng(0))
@@ -114,55 +114,44 @@ class PrioritizedSampler:
         alpha: priority exponent (0 = uniform).
         eps: added to every raw priority so no live slot has zero probability.
         """
+        if not eps > 0.0:
+            raise ValueError(f"eps must be > 0 so every live slot keeps a chance, got {eps}")
         self.alpha = float(alpha)
         self.eps = float(eps)
         self.max_priority = 1.0
         """Largest p + eps seen so far (raw, before the exponent); new slots get it."""
-        self.sums = SumTree(capacity)
-        self.mins = SegmentTree(capacity, np.minimum, np.inf)
+        self.tree = SumTree(capacity)
 
     def add(self, index: np.ndarray) -> None:
         """Give slots `index` the largest priority seen so far."""
-        q = np.full(len(index), self.max_priority**self.alpha)
-        self.sums.update(index, q)
-        self.mins.update(index, q)
+        self.tree.update(index, np.full(len(index), self.max_priority**self.alpha))
 
     def remove(self, index: np.ndarray) -> None:
         """Zero the mass of slots `index` so they are never drawn."""
-        self.sums.update(index, np.zeros(len(index)))
-        self.mins.update(index, np.full(len(index), np.inf))
+        self.tree.update(index, np.zeros(len(index)))
 
     def update(self, index: np.ndarray, priorities: np.ndarray) -> None:
-        """Store (p + eps)^alpha for live slots `index`; a slot listed twice keeps its last priority."""
-        index, priorities = _last_of_each(np.asarray(index, dtype=np.int64), np.asarray(priorities, np.float64))
-        if not len(index):
-            return
-        raw = priorities + self.eps
-        self.max_priority = max(self.max_priority, float(raw.max()))
-        q = raw**self.alpha
-        self.sums.update(index, q)
-        self.mins.update(index, q)
+        """Store (p + eps)^alpha for live slots `index`.
+
+        A slot listed twice keeps one of its priorities; within one sampled batch they are equal,
+        since both rows are the same transition.
+        """
+        if len(index):
+            raw = np.asarray(priorities, dtype=np.float64) + self.eps
+            self.max_priority = max(self.max_priority, float(raw.max()))
+            self.tree.update(index, raw**self.alpha)
 
     def sample(self, batch_size: int, beta: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Stratified proportional draw with IS weights (q_i / q_min)^-beta (needs a live slot)."""
-        if not self.sums.root > 0.0:
-            raise ValueError("no live slot to sample")
-        index = self.sums.find((np.arange(batch_size) + rng.random(batch_size)) / batch_size)
-        q = self.sums.padded[index]
-        weight = (q / self.mins.root) ** (-float(beta))
-        return index, weight.astype(np.float32)
+        index = self.tree.find((np.arange(batch_size) + rng.random(batch_size)) / batch_size)
+        q = self.tree.flat[index]
+        return index, np.power(q / self.tree.min_positive, -float(beta), dtype=np.float32)
 
     def probabilities(self) -> np.ndarray:
         """P(i) of every slot (for tests and diagnostics)."""
-        return self.sums.leaves / self.sums.root
+        return self.tree.leaves / self.tree.total
 
     @property
     def nbytes(self) -> int:
-        """Bytes held by both trees."""
-        return self.sums.nbytes + self.mins.nbytes
-
-
-def _last_of_each(index: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unique indices, each with the value of its last occurrence."""
-    unique, first_in_reversed = np.unique(index[::-1], return_index=True)
-    return unique, values[::-1][first_in_reversed]
+        """Bytes held by the tree."""
+        return self.tree.nbytes

@@ -10,8 +10,21 @@ from distpatrol.types import StepState
 #: Spare state slots, as a fraction of capacity / n_agents (see `state_slots`).
 STATE_HEADROOM = 1 / 16
 
+#: One agent-transition: its start and next state slots, n-step reward, discount, policy version,
+#: agent and action (aligned, and int64 where Sample wants int64, so a gathered batch needs no casts).
+TRANSITION = np.dtype(
+    [
+        ("version", np.int64),
+        ("ends", np.int32, (2,)),
+        ("reward", np.float32),
+        ("discount", np.float32),
+        ("agent", np.int64),
+        ("action", np.int64),
+    ],
+    align=True,
+)
+
 _STATE_FIELDS = ("idleness", "estimate", "positions", "active", "trail")
-_RECORD_FIELDS = ("state", "next_state", "agent", "action", "reward", "discount", "version")
 
 
 def state_dtype(n_agents: int, height: int, width: int, trail_length: int) -> np.dtype:
@@ -48,11 +61,11 @@ def state_slots(capacity: int, n_agents: int) -> int:
 
 
 class Storage:
-    """Where replay items live: each lake-step state once, each agent-transition as a 27-byte record.
+    """Where replay items live: each lake-step state once, each agent-transition as a 40-byte record.
 
     A state holds the uint8 idleness and estimate maps shared by all agents of its lake, the
-    agents' positions, activity and trails: about 2 H W bytes. A record holds the slots of its
-    start and next state, the agent, action, n-step reward, discount and policy version.
+    agents' positions, trails and activity: about 2 H W bytes. A transition record holds the slots
+    of its start and next state, the agent, action, n-step reward, discount and policy version.
 
     Examples:
         >>> s = Storage(8, n_agents=2, height=3, width=4, trail_length=2)
@@ -72,20 +85,13 @@ class Storage:
         self.capacity = capacity
         self.n_agents = n_agents
         self.states = state_slots(capacity, n_agents)
-        s, n = self.states, n_agents
-        self.state_writer = RoundRobinWriter(s)
+        self.state_writer = RoundRobinWriter(self.states)
         """Picks state slots; its generations tell whether a (slot, generation) reference still holds."""
-        self.records = np.zeros(s, dtype=state_dtype(n, height, width, trail_length))
+        self.state_records = np.zeros(self.states, dtype=state_dtype(n_agents, height, width, trail_length))
         """One contiguous record per state, so a sampled state is one memory block."""
-        self.outgoing = np.full((s, n), -1, dtype=np.int32)
+        self.outgoing = np.full((self.states, n_agents), -1, dtype=np.int32)
         """Slot of the transition that starts at each state for each agent (-1: none)."""
-        self.state = np.zeros(capacity, dtype=np.int32)
-        self.next_state = np.zeros(capacity, dtype=np.int32)
-        self.agent = np.zeros(capacity, dtype=np.uint8)
-        self.action = np.zeros(capacity, dtype=np.int8)
-        self.reward = np.zeros(capacity, dtype=np.float32)
-        self.discount = np.zeros(capacity, dtype=np.float32)
-        self.version = np.zeros(capacity, dtype=np.int64)
+        self.transitions = np.zeros(capacity, dtype=TRANSITION)
         self.live = np.zeros(capacity, dtype=bool)
         self.size = 0
         """Live transitions."""
@@ -103,17 +109,21 @@ class Storage:
         slots = self.state_writer.claim(len(rows))
         orphans = self._orphans(slots)
         self.outgoing[slots] = -1
+        every = len(rows) == len(state.active)
         for name in _STATE_FIELDS:
-            self.records[name][slots] = getattr(state, name)[rows]
+            values = getattr(state, name)
+            self.state_records[name][slots] = values if every else values[rows]
         return slots, self.state_writer.generation[slots], orphans
 
     def _orphans(self, slots: np.ndarray) -> np.ndarray:
-        """Live transitions that start at state `slots` (about to be overwritten)."""
-        out = self.outgoing[slots]
-        has = out >= 0
-        t = out[has].astype(np.int64)
-        starts = np.broadcast_to(slots[:, None], out.shape)[has]
-        return np.unique(t[self.live[t] & (self.state[t] == starts)])
+        """Live transitions that start at state `slots` (about to be overwritten).
+
+        An outgoing entry goes stale when its transition slot is rewritten; the start-slot check
+        drops those, so each live transition is found once.
+        """
+        t = self.outgoing[slots]
+        found = (t >= 0) & self.live[t] & (self.transitions["ends"][t, 0] == slots[:, None])
+        return t[found].astype(np.int64)
 
     def states_alive(self, slots: np.ndarray, generations: np.ndarray) -> np.ndarray:
         """Which (state slot, generation) references still name the stored state."""
@@ -121,24 +131,36 @@ class Storage:
 
     def gather_states(self, slots: np.ndarray) -> StepState:
         """The states in `slots`, stacked along a new first axis (field views of one gathered block)."""
-        rows = self.records.view(np.uint8).reshape(self.states, -1)[slots]  # plain row gather: the fast path
-        records = rows.view(self.records.dtype)[:, 0]
+        records = np.take(self.state_records, slots)  # np.take copies whole records, faster than fancy indexing
         return StepState(*(records[name] for name in _STATE_FIELDS))
 
     # ------------------------------------------------------------------ transitions
-    def write_transitions(self, slots: np.ndarray, **fields: np.ndarray) -> int:
-        """Write records into unique `slots`; `fields` are the record arrays of `_RECORD_FIELDS`.
+    def write_transitions(
+        self, slots: np.ndarray, *, state: np.ndarray, next_state: np.ndarray, agent: np.ndarray,
+        action: np.ndarray, reward: np.ndarray, discount: np.ndarray, version: np.ndarray,
+    ) -> int:
+        """Write transition records into unique `slots`.
 
         Returns:
             How many of the slots held a live transition (now evicted).
         """
         evicted = int(np.count_nonzero(self.live[slots]))
-        for name in _RECORD_FIELDS:
-            getattr(self, name)[slots] = fields[name]
+        records = self.transitions
+        records["ends"][slots, 0] = state
+        records["ends"][slots, 1] = next_state
+        for name, values in (("agent", agent), ("action", action), ("reward", reward), ("discount", discount),
+                             ("version", version)):
+            records[name][slots] = values
         self.live[slots] = True
         self.size += len(slots) - evicted
-        self.outgoing[fields["state"], fields["agent"]] = slots
+        self.outgoing[state, agent] = slots
         return evicted
+
+    def read(self, index: np.ndarray) -> tuple[np.ndarray, StepState, StepState]:
+        """The transition records at `index` with their start and next states (one gather each)."""
+        records = np.take(self.transitions, index)
+        both = self.gather_states(records["ends"].T.ravel())  # all starts, then all next states
+        return records, both.select(slice(0, len(index))), both.select(slice(len(index), None))
 
     def invalidate(self, slots: np.ndarray) -> None:
         """Drop the live transitions in unique `slots`."""
@@ -148,7 +170,7 @@ class Storage:
     @property
     def nbytes(self) -> int:
         """Bytes allocated by the state ring and the records."""
-        arrays = [getattr(self, name) for name in ("records", *_RECORD_FIELDS, "outgoing", "live")]
+        arrays = (self.state_records, self.outgoing, self.transitions, self.live)
         return sum(a.nbytes for a in arrays) + self.state_writer.nbytes
 
     @property
