@@ -4,18 +4,21 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-$(shell cksum < pyproject.toml | cut -d' ' -f1)
 
-.PHONY: setup run test bench clean
+.PHONY: setup run simulate test bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet torch==2.13.0
-	$(BIN)/pip install --quiet -e '.[test,baselines]'
+	$(BIN)/pip install --quiet -e '.[test,baselines,bench]'
 	rm -f $(VENV)/.installed-*
 	touch $@
 
 setup: $(STAMP)
 
 run: $(STAMP)
+	$(BIN)/distpatrol train --config configs/local.yaml
+
+simulate: $(STAMP)
 	$(BIN)/distpatrol simulate --config configs/local.yaml
 
 test: $(STAMP)
@@ -24,6 +27,8 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/distpatrol bench env --json
+	$(BIN)/distpatrol bench replay --json
+	$(BIN)/distpatrol bench learner --json
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .hypothesis

@@ -1,6 +1,6 @@
 # Seconds, for tests: a small random lake, two short-budget agents, a couple of episodes.
 env:
-  map: "random:7:24x24"
+  map: "random:7:32x32"
   n_agents: 2
   batch: 2
   max_distance: 40.0

@@ -98,7 +98,7 @@ def train_local(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, e
             record.evaluations.append({"episode": done, "updates": learner.updates, **evaluate(cfg, learner.online)})
             next_eval += t.eval_every
         if done >= next_ckpt:
-            save_checkpoint(out / "checkpoints" / f"episode_{done:06d}", learner, _counters(record, env_steps))
+            save_checkpoint(out / "checkpoints" / f"episode_{done:06d}", learner, _counters(record, env_steps, worker))
             next_ckpt += t.checkpoint_every
         elapsed = time.perf_counter() - started
         progress.update(
@@ -108,12 +108,20 @@ def train_local(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, e
         )
     progress.update(len(record.episodes), force=True, updates=learner.updates)
     progress.close()
-    final = save_checkpoint(out / "checkpoints" / "final", learner, _counters(record, env_steps))
+    final = save_checkpoint(out / "checkpoints" / "final", learner, _counters(record, env_steps, worker))
     record.final_checkpoint = final
     logged = {"episodes": record.episodes, "evaluations": record.evaluations, "updates": record.updates}
     (out / "train_log.json").write_text(json.dumps({**logged, "replay": replay.stats()}, indent=1, default=float))
     return record
 
 
-def _counters(record: TrainLog, env_steps: int) -> dict:
-    return {"episodes": len(record.episodes), "env_steps": env_steps}
+def _counters(record: TrainLog, env_steps: int, worker: EnvWorker) -> dict:
+    """Loop counters, the epsilon schedule position and the worker's RNG state, as JSON."""
+    return {
+        "episodes": len(record.episodes),
+        "env_steps": env_steps,
+        "episodes_started": worker.episodes_started,
+        "lake_epsilon": worker.lake_epsilon.tolist(),
+        "policy_rng": worker.policy.rng.bit_generator.state,
+        "worker_seq": worker.seq,
+    }

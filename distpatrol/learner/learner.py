@@ -46,8 +46,9 @@ class Learner:
         self.next_copy_episode = config.target_period
 
     def planes(self, state, agents: np.ndarray) -> torch.Tensor:
-        """Rebuild the sampled agents' observation planes on the learner's device."""
-        return torch.from_numpy(build_agent_observations(state, agents, self.navigation, self.layout)).to(self.device)
+        """Rebuild the sampled agents' observation planes on the learner's device, as floats in [0, 1]."""
+        raw = torch.from_numpy(build_agent_observations(state, agents, self.navigation, self.layout))
+        return raw.to(self.device).float().mul_(1.0 / 255.0)
 
     def step(self, sample: Sample) -> tuple[dict[str, float], np.ndarray]:
         """One double-DQN update; returns metrics and the new priorities of the sampled transitions."""

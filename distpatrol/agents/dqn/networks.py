@@ -8,6 +8,8 @@ from torch import nn
 from distpatrol.env.moves import N_ACTIONS
 
 PRESETS = ("fast", "paper")
+#: (out channels, kernel, stride) of each convolution, per preset.
+CONVS = {"paper": ((16, 3, 1), (32, 3, 1), (64, 3, 1)), "fast": ((16, 4, 4), (32, 3, 2), (64, 3, 1))}
 
 
 class DuelingQNetwork(nn.Module):
@@ -15,8 +17,9 @@ class DuelingQNetwork(nn.Module):
 
     `paper` follows the authors' code (spec §5.1): three 3x3 stride-1 convolutions (16, 32, 64),
     a 1024-unit linear layer without activation, three 256-unit ReLU layers, and 64-unit heads;
-    about 180 M parameters at 57 x 60. `fast` uses stride-2 convolutions (32, 64, 64) and a
-    256-unit trunk: under 1 M parameters, the CPU default. Input: uint8 planes (B, C, H, W).
+    about 180 M parameters at 57 x 60. `fast` is strided: a 4x4 stride-4 patch convolution (16),
+    a 3x3 stride-2 (32) and a 3x3 stride-1 (64) one, then the same 256-unit trunk and heads:
+    about 0.5 M parameters, the CPU default. Input: uint8 planes (B, C, H, W).
     """
 
     def __init__(self, in_channels: int, height: int, width: int, preset: str = "fast", n_actions: int = N_ACTIONS):
@@ -25,17 +28,14 @@ class DuelingQNetwork(nn.Module):
             raise ValueError(f"unknown network preset {preset!r}; known: {', '.join(PRESETS)}")
         self.preset = preset
         self.input_shape = (in_channels, height, width)
-        if preset == "paper":
-            widths, stride, padding = (16, 32, 64), 1, 0
-        else:
-            widths, stride, padding = (32, 64, 64), 2, 0
+        convs = CONVS[preset]
         layers: list[nn.Module] = []
         channels = in_channels
-        for out in widths:
-            layers += [nn.Conv2d(channels, out, kernel_size=3, stride=stride, padding=padding), nn.ReLU()]
+        for out, kernel, stride in convs:
+            layers += [nn.Conv2d(channels, out, kernel_size=kernel, stride=stride), nn.ReLU()]
             channels = out
         self.encoder = nn.Sequential(*layers, nn.Flatten())
-        smallest = 7 if preset == "paper" else 15
+        smallest = 7 if preset == "paper" else 28
         if min(height, width) < smallest:
             raise ValueError(f"network preset {preset!r} needs a map of at least {smallest}x{smallest} cells, got {height}x{width}")
         with torch.no_grad():

@@ -19,10 +19,10 @@ from distpatrol.types import WeightsMsg
 
 
 def make_worker(batch=3, max_distance=12.0, total=20):
-    mask = np.zeros((16, 18), dtype=bool)
+    mask = np.zeros((28, 30), dtype=bool)
     mask[1:-1, 1:-1] = True
     env = make_env(mask, batch=batch, n_agents=2, max_distance=max_distance, d_safe=1.0)
-    net = DuelingQNetwork(5, 16, 18, "fast")
+    net = DuelingQNetwork(5, 28, 30, "fast")
     policy = QPolicy(net, batch, device=torch.device("cpu"), seed=1)
     agent = AgentConfig(epsilon_start=1.0, epsilon_end=0.0, epsilon_fraction=0.5)
     return EnvWorker(worker_id=7, env=env, policy=policy, agent=agent, total_episodes=total), net

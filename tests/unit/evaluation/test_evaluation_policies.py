@@ -49,7 +49,6 @@ def test_unknown_specs_list_what_is_accepted(env, spec):
 
 @pytest.mark.parametrize("name", PLANNERS)
 def test_planner_names_build_planners(env, name):
-    pytest.importorskip("distpatrol.agents.heuristics")
     policy = resolve(name, env)
     assert isinstance(policy, Policy)
     env.reset()
@@ -59,7 +58,6 @@ def test_planner_names_build_planners(env, name):
 
 def save_checkpoint(env, folder: Path) -> Path:
     """An untrained policy for `env` saved as a checkpoint folder."""
-    pytest.importorskip("distpatrol.agents.dqn.policy")
     from distpatrol.agents.dqn.networks import DuelingQNetwork
     from distpatrol.agents.dqn.weights import POLICY_FILE, save_network
 

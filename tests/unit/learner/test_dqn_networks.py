@@ -32,8 +32,8 @@ def test_paper_preset_has_the_authors_180_million_parameters():
 
 
 def test_dueling_head_centres_the_advantages():
-    net = DuelingQNetwork(5, 16, 16, "fast")
-    x = torch.rand(4, 5, 16, 16)
+    net = DuelingQNetwork(5, 30, 30, "fast")
+    x = torch.rand(4, 5, 30, 30)
     h = net.trunk(net.encoder(x))
     q = net(x)
     torch.testing.assert_close(q.mean(dim=1), net.value(h).squeeze(1))
@@ -61,5 +61,5 @@ def test_beta_anneals_to_final():
 
 
 def test_too_small_map_is_a_clear_error():
-    with pytest.raises(ValueError, match="at least 15x15"):
-        DuelingQNetwork(5, 12, 40, "fast")
+    with pytest.raises(ValueError, match="at least 28x28"):
+        DuelingQNetwork(5, 20, 40, "fast")

@@ -19,12 +19,12 @@ from distpatrol.types import Sample
 
 def learner(**overrides) -> Learner:
     cfg = dataclasses.replace(LearnerConfig(), device="cpu", threads=1, **overrides)
-    nav = np.full((16, 18), 255, dtype=np.uint8)
-    return Learner(config=cfg, preset="fast", input_shape=(5, 16, 18), navigation=nav, layout="paper", seed=3)
+    nav = np.full((28, 30), 255, dtype=np.uint8)
+    return Learner(config=cfg, preset="fast", input_shape=(5, 28, 30), navigation=nav, layout="paper", seed=3)
 
 
 def sample(batch=8, seed=0) -> Sample:
-    return synthetic_sample(batch, 16, 18, 3, 10, np.random.default_rng(seed))
+    return synthetic_sample(batch, 28, 30, 3, 10, np.random.default_rng(seed))
 
 
 def test_double_dqn_target_and_priorities():
@@ -92,10 +92,10 @@ def test_checkpoint_round_trip(tmp_path):
     assert ma["loss"] == pytest.approx(mb["loss"], rel=1e-6)  # optimizer state restored too
 
 
-def test_policy_from_checkpoint_acts_safely(tmp_path, open_lake_16x18):
+def test_policy_from_checkpoint_acts_safely(tmp_path, open_lake_28x30):
     lrn = learner()
     save_checkpoint(tmp_path / "ck", lrn, {})
-    env = make_env(open_lake_16x18, batch=2, n_agents=3, d_safe=2.0)
+    env = make_env(open_lake_28x30, batch=2, n_agents=3, d_safe=2.0)
     env.reset()
     policy = QPolicy.from_checkpoint(tmp_path, env, device="cpu")
     for _ in range(5):
@@ -107,9 +107,9 @@ def test_policy_from_checkpoint_acts_safely(tmp_path, open_lake_16x18):
     np.testing.assert_array_equal(policy.act(env), expected)
 
 
-def test_policy_rejects_a_network_of_another_shape(tmp_path, open_lake_16x18):
+def test_policy_rejects_a_network_of_another_shape(tmp_path, open_lake_28x30):
     save_checkpoint(tmp_path / "ck", learner(), {})
-    bigger = np.zeros((18, 20), dtype=bool)
+    bigger = np.zeros((30, 32), dtype=bool)
     bigger[1:-1, 1:-1] = True
     env = make_env(bigger, batch=1, n_agents=2)
     with pytest.raises(ValueError, match="planes"):
@@ -117,7 +117,7 @@ def test_policy_rejects_a_network_of_another_shape(tmp_path, open_lake_16x18):
 
 
 @pytest.fixture
-def open_lake_16x18() -> np.ndarray:
-    mask = np.zeros((16, 18), dtype=bool)
+def open_lake_28x30() -> np.ndarray:
+    mask = np.zeros((28, 30), dtype=bool)
     mask[1:-1, 1:-1] = True
     return mask
