@@ -58,9 +58,9 @@ def train_local(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, e
 
     `evaluate(cfg, net) -> dict` scores the greedy policy every train.eval_every episodes.
     """
+    worker, replay, learner = build_roles(cfg)
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.yaml").write_text(dump_config(cfg))
-    worker, replay, learner = build_roles(cfg)
     t = cfg.train
     record = TrainLog()
     worker.set_weights(learner.get_weights())

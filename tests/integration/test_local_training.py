@@ -1,0 +1,73 @@
+"""backend: local end to end: train, checkpoint, report, and resume-free determinism of the loop."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from distpatrol.config.load import load_config
+from distpatrol.config.schema import ExperimentConfig
+from distpatrol.launch.local import train_local
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def smoke(*overrides: str) -> ExperimentConfig:
+    return load_config(ExperimentConfig, ROOT / "configs" / "smoke.yaml", overrides)
+
+
+def test_train_command_writes_checkpoints_curve_and_report(tmp_path):
+    out = tmp_path / "run"
+    result = subprocess.run(
+        [sys.executable, "-m", "distpatrol.cli", "train", "--config", "configs/smoke.yaml", "learner.steps=50", "train.episodes=1000", "-o", str(out)],
+        cwd=ROOT, capture_output=True, text=True, timeout=600,
+    )
+    assert result.returncode == 0, result.stderr
+    assert "[train]" in result.stderr and "[evaluate]" in result.stderr
+    assert (out / "checkpoints" / "final" / "policy.safetensors").is_file()
+    report = (out / "report.md").read_text()
+    assert "| greedy+myopic |" in report and "| nrpp+myopic |" in report and "drl:final+myopic" in report
+    assert (out / "training.png").read_bytes()[:4] == b"\x89PNG"
+    log = json.loads((out / "train_log.json").read_text())
+    assert log["updates"] and log["updates"][-1]["updates"] <= 50
+    state = json.loads((out / "checkpoints" / "final" / "state.json").read_text())
+    assert state["updates"] == 50 and "policy_rng" in state["counters"]
+
+
+def test_learning_steps_happen_and_evaluations_are_recorded(tmp_path):
+    calls = []
+
+    def fake_eval(cfg, net):
+        calls.append(sum(float(p.sum()) for p in net.parameters()))
+        return {"score": 0.5, "r2": 0.0, "coverage": 1.0, "mean_idleness": 0.5}
+
+    record = train_local(smoke("train.episodes=6", "train.eval_every=2"), tmp_path, evaluate=fake_eval)
+    assert len(record.episodes) >= 6 and len(record.evaluations) == len(calls) >= 3
+    assert record.updates and record.updates[-1]["updates"] > 0
+    assert len(set(calls)) > 1  # the weights changed between evaluations
+
+
+def test_same_seed_same_training(tmp_path):
+    torch.use_deterministic_algorithms(True, warn_only=True)
+    a = train_local(smoke("learner.steps=30"), tmp_path / "a")
+    b = train_local(smoke("learner.steps=30"), tmp_path / "b")
+    assert [e["score"] for e in a.episodes] == [e["score"] for e in b.episodes]
+    wa = load_file(str(tmp_path / "a" / "checkpoints" / "final" / "policy.safetensors"))
+    wb = load_file(str(tmp_path / "b" / "checkpoints" / "final" / "policy.safetensors"))
+    assert wa.keys() == wb.keys()
+    for key in wa:
+        assert torch.equal(wa[key], wb[key]), key
+
+
+def test_deadlocking_rate_limits_are_rejected_before_anything_starts(tmp_path):
+    from distpatrol.config.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="replay.error_buffer"):
+        train_local(smoke("replay.samples_per_insert=1.0", "replay.error_buffer=1.0"), tmp_path)
+    assert not list(tmp_path.iterdir())
