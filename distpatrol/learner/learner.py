@@ -39,7 +39,7 @@ class Learner:
         self.memory_format = torch.channels_last if self.device.type == "cpu" else torch.contiguous_format
         self.online = DuelingQNetwork(*input_shape, preset=preset).to(self.device, memory_format=self.memory_format)
         self.target = copy.deepcopy(self.online).requires_grad_(False)
-        self.optimizer = torch.optim.Adam(self.online.parameters(), lr=config.lr)
+        self.optimizer = torch.optim.Adam(self.online.parameters(), lr=config.lr, fused=True)
         self.navigation = navigation
         self.layout = layout
         self.updates = 0
@@ -50,7 +50,7 @@ class Learner:
     def planes(self, state, agents: np.ndarray) -> torch.Tensor:
         """Rebuild the sampled agents' observation planes on the learner's device, as floats in [0, 1]."""
         raw = torch.from_numpy(build_agent_observations(state, agents, self.navigation, self.layout))
-        return raw.to(self.device).float().mul_(1.0 / 255.0).contiguous(memory_format=self.memory_format)
+        return raw.to(self.device).contiguous(memory_format=self.memory_format).float().mul_(1.0 / 255.0)
 
     def step(self, sample: Sample) -> tuple[dict[str, float], np.ndarray]:
         """One double-DQN update; returns metrics and the new priorities of the sampled transitions."""
