@@ -1,24 +1,26 @@
-"""A two-level sum tree in float64 with vectorised updates and draws, which also tracks the smallest positive leaf."""
+"""A two-level sum tree in float64 with compiled batch updates and draws, which also tracks the smallest positive leaf."""
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 #: A factor just below 1: x * _BELOW_ONE < x for every positive normal float64 x.
 _BELOW_ONE = 1.0 - 2.0**-52
 
-#: Leaves per block. A draw costs a running sum over capacity / BLOCK block sums plus a search
-#: inside one block of BLOCK leaves; 64 balances the two for 10^5..10^6 leaves.
+#: Leaves per block. An update rescans the BLOCK leaves of each touched block; a batch of draws
+#: walks the capacity / BLOCK block sums once, plus BLOCK leaves per draw.
 BLOCK = 64
 
 
 class SumTree:
     """Leaf masses (positive, or 0 when empty) in blocks of B, each block keeping its sum and smallest positive leaf.
 
-    The root (the total) is the sum of the block sums and the minimum the smallest block minimum,
-    so a batch update is a handful of numpy calls. Blocks are recomputed from all their leaves on
-    every update (never by adding a delta), so sums carry no drift. Zero leaves (empty or dead
-    slots) are never drawn and never count as the minimum.
+    The root (the total) is the sum of the block sums and the minimum the smallest block minimum.
+    Blocks are recomputed from all their leaves on every update (never by adding a delta), so
+    sums carry no drift. Zero leaves (empty or dead slots) are never drawn and never count as the
+    minimum. Updates and draws are compiled loops (numba): a batch costs microseconds, where numpy's
+    per-call overhead would dominate.
 
     Examples:
         >>> tree = SumTree(5)
@@ -45,8 +47,6 @@ class SumTree:
         self.sums = np.zeros(blocks, dtype=np.float64)
         self.mins = np.full(blocks, np.inf, dtype=np.float64)
         """Smallest positive leaf of each block (+inf when it has none)."""
-        self._running = np.zeros(blocks + 1, dtype=np.float64)
-        """Scratch for the running block sums of `find`, with a leading 0."""
 
     @property
     def total(self) -> float:
@@ -73,12 +73,7 @@ class SumTree:
 
         A repeated index keeps one of its values.
         """
-        index = np.asarray(index, dtype=np.int64)
-        self.flat[index] = values
-        touched = index // self.block
-        rows = np.take(self.grid, touched, axis=0)
-        self.sums[touched] = rows.sum(axis=1)
-        self.mins[touched] = np.minimum.reduce(rows, axis=1, where=rows > 0.0, initial=np.inf)
+        _update(self.flat, self.sums, self.mins, self.block, np.asarray(index, np.int64), np.asarray(values, np.float64))
 
     def find(self, fraction: np.ndarray) -> np.ndarray:
         """For each f in [0, 1], the leaf j with prefix(j) <= f * total < prefix(j + 1).
@@ -96,14 +91,54 @@ class SumTree:
         Raises:
             ValueError: when every leaf is zero.
         """
-        running = self._running
-        np.cumsum(self.sums, out=running[1:])
-        total = running[-1]
-        if not total > 0.0:
+        found = _find(self.flat, self.sums, self.block, np.asarray(fraction, np.float64))
+        if len(found) and found[0] < 0:
             raise ValueError("no leaf has mass")
-        u = np.minimum(np.asarray(fraction, dtype=np.float64) * total, total * _BELOW_ONE)
-        block = np.searchsorted(running[1:], u, side="right")
-        u -= running[block]
-        within = np.add.accumulate(np.take(self.grid, block, axis=0), axis=1)
-        np.minimum(u, within[:, -1] * _BELOW_ONE, out=u)
-        return block * self.block + np.argmax(within > u[:, None], axis=1)
+        return found
+
+
+@numba.njit(cache=True, nogil=True)
+def _update(flat, sums, mins, block, index, values):  # pragma: no cover - compiled
+    """Write the leaves, then rescan every touched block for its sum and smallest positive leaf."""
+    for i in range(len(index)):
+        flat[index[i]] = values[i]
+    for i in range(len(index)):
+        b = index[i] // block
+        total, smallest = 0.0, np.inf
+        for j in range(b * block, (b + 1) * block):
+            x = flat[j]
+            total += x
+            if 0.0 < x < smallest:
+                smallest = x
+        sums[b] = total
+        mins[b] = smallest
+
+
+@numba.njit(cache=True, nogil=True)
+def _find(flat, sums, block, fraction):  # pragma: no cover - compiled
+    """Descend for the draws in ascending order, so one walk over the block sums serves them all.
+
+    The total is summed in the walk's order and a block's sum in its scan's order (as `_update`
+    stored it), and each draw is clamped just below the mass it descends into, so it lands where
+    the running sum strictly rises: on a leaf with mass. Returns -1s when every leaf is zero.
+    """
+    total = 0.0
+    for b in range(len(sums)):
+        total += sums[b]
+    out = np.full(len(fraction), -1, dtype=np.int64)
+    if not total > 0.0:
+        return out
+    b, before = 0, 0.0
+    for i in np.argsort(fraction):
+        u = min(fraction[i] * total, total * _BELOW_ONE)
+        while b < len(sums) - 1 and before + sums[b] <= u:
+            before += sums[b]
+            b += 1
+        rest = min(u - before, sums[b] * _BELOW_ONE)
+        running = 0.0
+        for j in range(b * block, (b + 1) * block):
+            running += flat[j]
+            if running > rest:
+                out[i] = j
+                break
+    return out

@@ -9,7 +9,7 @@ from distpatrol.env.moves import N_ACTIONS
 
 PRESETS = ("fast", "paper")
 #: (out channels, kernel, stride) of each convolution, per preset.
-CONVS = {"paper": ((16, 3, 1), (32, 3, 1), (64, 3, 1)), "fast": ((16, 4, 4), (32, 3, 2), (64, 3, 1))}
+CONVS = {"paper": ((16, 3, 1), (32, 3, 1), (64, 3, 1)), "fast": ((16, 4, 4), (32, 3, 2), (32, 3, 1))}
 
 
 class DuelingQNetwork(nn.Module):
@@ -18,8 +18,8 @@ class DuelingQNetwork(nn.Module):
     `paper` follows the authors' code (spec §5.1): three 3x3 stride-1 convolutions (16, 32, 64),
     a 1024-unit linear layer without activation, three 256-unit ReLU layers, and 64-unit heads;
     about 180 M parameters at 57 x 60. `fast` is strided: a 4x4 stride-4 patch convolution (16),
-    a 3x3 stride-2 (32) and a 3x3 stride-1 (64) one, then the same 256-unit trunk and heads:
-    about 0.5 M parameters, the CPU default. Input: uint8 planes (B, C, H, W).
+    a 3x3 stride-2 (32) and a 3x3 stride-1 (32) one, then the same 256-unit trunk and heads:
+    about 0.34 M parameters, the CPU default. Input: uint8 planes (B, C, H, W).
     """
 
     def __init__(self, in_channels: int, height: int, width: int, preset: str = "fast", n_actions: int = N_ACTIONS):
