@@ -31,9 +31,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    train = sub.add_parser("train", help="train the shared DQN fleet policy (backend: local)", formatter_class=_formatter)
+    train = sub.add_parser("train", help="train the shared DQN fleet policy (backend local or ray)", formatter_class=_formatter)
     _add_config_args(train)
     train.add_argument("-o", "--out", type=Path, default=None, help="run folder (default: <run.out_dir>/<run.name>/<timestamp>)")
+    train.add_argument("--resume", type=Path, default=None, metavar="RUN_DIR", help="continue the run in RUN_DIR from its newest checkpoint (its config.yaml, then --config and overrides)")
     train.set_defaults(func=_cmd_train)
 
     ev = sub.add_parser("evaluate", help="paired evaluation of policies and planners (Tables 8-9, Figs. 10-14)", formatter_class=_formatter)
@@ -91,6 +92,18 @@ def build_parser() -> argparse.ArgumentParser:
     br.add_argument("--batch", type=int, default=64, help="sample batch size")
     br.add_argument("--json", action="store_true", help="print only the JSON object")
     br.set_defaults(func=_cmd_bench_replay)
+    bt = bench_sub.add_parser("transport", help="agent-transitions/s over Zenoh into the replay service, against raw Zenoh", formatter_class=_formatter)
+    bt.add_argument("--seconds", type=float, default=4.0, help="publishing time of each phase")
+    bt.add_argument("--lakes", type=int, default=16, help="lakes per StepBatch")
+    bt.add_argument("--shared-memory", action="store_true", help="let Zenoh move messages through same-host shared memory instead of TCP")
+    bt.add_argument("--json", action="store_true", help="print only the JSON object")
+    bt.set_defaults(func=_cmd_bench_transport)
+    bx = bench_sub.add_parser("e2e", help="the whole system on an embedded Ray: env, transport, replay and learner rates", formatter_class=_formatter)
+    _add_config_args(bx)
+    bx.add_argument("--seconds", type=float, default=120.0, help="measured seconds (after the warm-up)")
+    bx.add_argument("--warmup", type=float, default=15.0, help="seconds before measuring")
+    bx.add_argument("--json", action="store_true", help="print only the JSON object")
+    bx.set_defaults(func=_cmd_bench_e2e)
     return parser
 
 
@@ -109,10 +122,23 @@ def _run_folder(cfg, out: Path | None, kind: str | None = None) -> Path:
 def _cmd_train(args: argparse.Namespace) -> int:
     from distpatrol.launch.train import train
 
+    checkpoint = None
+    if args.resume is not None:
+        from distpatrol.learner.checkpoint import latest_checkpoint
+
+        try:
+            checkpoint = latest_checkpoint(args.resume)
+        except FileNotFoundError as error:
+            print(f"distpatrol: error: --resume: {error}", file=sys.stderr)
+            return 2
+        if args.config is None:
+            args.config = args.resume / "config.yaml"
     cfg = _load(args)
-    out = _run_folder(cfg, args.out)
+    out = args.resume or _run_folder(cfg, args.out)
     print(f"[train] {cfg.train.episodes} episodes, backend {cfg.backend}, {cfg.env.benchmark}, writing {out}", file=sys.stderr)
-    report = train(cfg, out)
+    if checkpoint is not None:
+        print(f"[train] resuming from {checkpoint}", file=sys.stderr)
+    report = train(cfg, out, resume=checkpoint)
     print(f"report: {report}")
     return 0
 
@@ -209,6 +235,28 @@ def _cmd_bench_replay(args: argparse.Namespace) -> int:
     from distpatrol.bench.replay import bench_replay
 
     result = bench_replay(capacity=args.capacity, batch_size=args.batch)
+    print(json.dumps(result))
+    return 0
+
+
+def _cmd_bench_e2e(args: argparse.Namespace) -> int:
+    from distpatrol.bench.e2e import bench_e2e
+
+    result = bench_e2e(_load(args), seconds=args.seconds, warmup=args.warmup)
+    if not args.json:
+        print(f"{result['transitions_per_s']:,.0f} agent-transitions/s into replay, {result['updates_per_s']} updates/s", file=sys.stderr)
+    print(json.dumps(result))
+    return 0
+
+
+def _cmd_bench_transport(args: argparse.Namespace) -> int:
+    from distpatrol.bench.transport import bench_transport
+
+    result = bench_transport(seconds=args.seconds, lakes=args.lakes, shared_memory=args.shared_memory)
+    if not args.json:
+        print(f"into the replay service: {result['transitions_per_s']:,.0f} agent-transitions/s "
+              f"({result['messages_per_s']:,.0f} messages/s of {result['bytes_per_message']:,.0f} B)")
+        print(f"raw zenoh: {result['raw_messages_per_s']:,.0f} messages/s, ratio {result['ratio_vs_raw']}")
     print(json.dumps(result))
     return 0
 

@@ -74,6 +74,21 @@ class EnvWorker:
         self.policy.version = msg.version
         return True
 
+    def counters(self) -> dict:
+        """Schedule position, sequence number and RNG state, as JSON, for checkpoints."""
+        return {
+            "episodes_started": self.episodes_started,
+            "lake_episodes": self.env.episodes.tolist(),
+            "policy_rng": self.policy.rng.bit_generator.state,
+            "worker_seq": self.seq,
+        }
+
+    def restore(self, counters: dict) -> None:
+        """Continue the epsilon schedule and the episode seeds of a checkpointed run (call before `start`)."""
+        self.episodes_started = int(counters["episodes_started"])
+        self.env.episodes[:] = np.asarray(counters["lake_episodes"], dtype=self.env.episodes.dtype)
+        self.policy.rng.bit_generator.state = counters["policy_rng"]
+
     def _begin_episodes(self, index: np.ndarray) -> None:
         for b in index:
             global_episode = self.episodes_started * self.n_workers + self.worker_id % self.n_workers

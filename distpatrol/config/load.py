@@ -53,6 +53,20 @@ def load_config(schema: type[T], path: str | Path | None = None, overrides: Sequ
     return _build(schema, layer)
 
 
+def parse_config(schema: type[T], text: str, source: str = "<config text>") -> T:
+    """Build a validated `schema` instance from YAML text without `base:` (what dump_config writes)."""
+    layer = _defaults(schema, "")
+    try:
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.YAMLError as error:
+        raise ConfigError("", _yaml_problem(error), source) from None
+    if root is not None:
+        if not isinstance(root, yaml.MappingNode):
+            raise ConfigError("", "top level must be a mapping of sections", source)
+        _walk(schema, root, "", lambda node: f"{source}, line {node.start_mark.line + 1}", layer, allow_base=False)
+    return _build(schema, layer)
+
+
 def with_overrides(cfg: T, overrides: Sequence[str]) -> T:
     """A validated copy of a config instance with dotted overrides applied."""
     layer = _flatten_instance(cfg, "", "given config")

@@ -180,6 +180,77 @@ class TrainConfig:
     """Checkpoint every this many training episodes (and at the end)."""
     weights_every: int = param(10, ge=1)
     """Publish the learner's weights to the workers every this many updates."""
+    workers: int = param(1, ge=1, le=1024)
+    """Env workers (each a VecPatrolEnv of env.batch lakes); backend local steps them in turn."""
+    status_every_s: float = param(1.0, gt=0.0)
+    """backend ray: how often the driver polls the roles for progress and health."""
+
+
+@dataclass(frozen=True)
+class TransportConfig:
+    """The data plane: transitions, samples, priorities and parameters between roles (Zenoh or in-process)."""
+
+    kind: str = param("auto", choices=("auto", "zenoh", "loopback"))
+    """zenoh: sessions over TCP; loopback: in-process delivery (backend local only); auto: loopback for local, zenoh for ray."""
+    mode: str = param("peer", choices=("peer", "client"))
+    """peer: roles connect to each other's listeners; client: every role connects to `router`."""
+    host: str = "127.0.0.1"
+    """Address the replay service and the learner listen on (a node address on a cluster)."""
+    replay_port: int = param(0, ge=0, le=65535)
+    """TCP port of the replay service's listener; 0 picks a free one at launch."""
+    learner_port: int = param(0, ge=0, le=65535)
+    """TCP port of the learner's listener; 0 picks a free one at launch."""
+    router: str = ""
+    """client mode: the router's endpoint, tcp/<host>:<port>."""
+    shared_memory: bool = False
+    """Let Zenoh move large messages through shared memory between processes of one host."""
+    max_message_mb: float = param(64.0, gt=0.0)
+    """Messages larger than this are dropped before decoding."""
+    sample_timeout_s: float = param(5.0, gt=0.0)
+    """How long the learner waits for one sample reply before asking again."""
+    prefetch: int = param(2, ge=1, le=16)
+    """Sample requests the learner keeps in flight while it trains."""
+
+    def check(self) -> None:
+        """Cross-field rules."""
+        if self.mode == "client" and not self.router:
+            raise Invalid("router", "client mode needs the router's endpoint, e.g. tcp/127.0.0.1:7447")
+
+
+@dataclass(frozen=True)
+class RayConfig:
+    """backend ray: where the roles run and what they may use."""
+
+    address: str = ""
+    """Empty: start an embedded Ray on this machine; `auto` joins the cluster (ray submit, ray job submit)."""
+    num_cpus: int = param(2, ge=1)
+    """CPUs of the embedded Ray."""
+    node_ip: str = "127.0.0.1"
+    """Node address of the embedded Ray (keeps every Ray socket on loopback)."""
+    worker_cpus: float = param(0.5, gt=0.0)
+    """CPUs reserved per env worker (fractional, so a 2-CPU machine holds every role)."""
+    replay_cpus: float = param(0.25, gt=0.0)
+    """CPUs reserved for the replay service."""
+    learner_cpus: float = param(0.75, gt=0.0)
+    """CPUs reserved for the learner."""
+    learner_gpus: float = param(0.0, ge=0.0)
+    """GPUs reserved for the learner (1 on a GPU node)."""
+    placement: str = param("PACK", choices=("PACK", "SPREAD", "STRICT_PACK", "STRICT_SPREAD"))
+    """Placement-group strategy of the roles' bundles."""
+    max_restarts: int = param(3, ge=0)
+    """Times Ray restarts a crashed env worker (the replay service and learner hold state: 0 restarts)."""
+
+
+@dataclass(frozen=True)
+class MetricsConfig:
+    """Prometheus metrics served by every role."""
+
+    enabled: bool = True
+    """Serve /metrics from every role."""
+    host: str = "127.0.0.1"
+    """Address the metric endpoints listen on."""
+    port: int = param(0, ge=0, le=65535)
+    """Port of the driver's endpoint; roles take the next ones. 0: free ports."""
 
 
 @dataclass(frozen=True)
@@ -220,8 +291,8 @@ class SimulateConfig:
 class ExperimentConfig:
     """A whole distpatrol configuration: one field per YAML section."""
 
-    backend: str = param("local", choices=("local",))
-    """local: every role in one process at a fixed act/learn ratio (the distributed backend arrives with Ray)."""
+    backend: str = param("local", choices=("local", "ray"))
+    """local: every role in one process at a fixed act/learn ratio; ray: each role a Ray actor, data over Zenoh."""
     env: EnvConfig = field(default_factory=EnvConfig)
     """The patrolling environment."""
     benchmark: BenchmarkConfig = field(default_factory=BenchmarkConfig)
@@ -240,3 +311,14 @@ class ExperimentConfig:
     """The training loop."""
     evaluate: EvalConfig = field(default_factory=EvalConfig)
     """Paired evaluation."""
+    transport: TransportConfig = field(default_factory=TransportConfig)
+    """The data plane between roles."""
+    ray: RayConfig = field(default_factory=RayConfig)
+    """Placement and resources of the Ray roles."""
+    metrics: MetricsConfig = field(default_factory=MetricsConfig)
+    """Prometheus endpoints."""
+
+    def check(self) -> None:
+        """Cross-section rules."""
+        if self.backend == "ray" and self.transport.kind == "loopback":
+            raise Invalid("transport.kind", "backend ray runs roles in separate processes: it needs transport.kind zenoh")

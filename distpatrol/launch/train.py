@@ -38,12 +38,21 @@ def greedy_evaluation(cfg: ExperimentConfig, net) -> dict:
     return {key: float(np.mean(final[key])) for key in ("score", "r2", "coverage", "mean_idleness")}
 
 
-def train(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr) -> Path:
-    """Train, evaluate the final policy against the planners, write report.md; returns its path."""
-    record = train_local(cfg, out, log=log, evaluate=greedy_evaluation)
-    methods = [str(record.final_checkpoint), *REPORT_BASELINES]
-    summary = evaluate(cfg, methods, out / "evaluation", episodes=cfg.train.eval_episodes, log=log)
-    baselines = {m: s["score"]["mean"] for m, s in summary["methods"].items() if not m.startswith("drl")}
+def train(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, resume: Path | None = None) -> Path:
+    """Train (backend local or ray), evaluate the final policy against the planners, write report.md; returns its path."""
+    if cfg.backend == "ray":
+        from distpatrol.launch.distributed import train_distributed
+
+        record = train_distributed(cfg, out, log=log, evaluate=greedy_evaluation, resume=resume)
+    else:
+        record = train_local(cfg, out, log=log, evaluate=greedy_evaluation, resume=resume)
+    if record.stopped_by:  # a signal asked to stop: keep the checkpoint, skip the final evaluation
+        print(f"[train] stopped by {record.stopped_by}; resume with: distpatrol train --resume {out}", file=log)
+        summary, baselines = None, {}
+    else:
+        methods = [str(record.final_checkpoint), *REPORT_BASELINES]
+        summary = evaluate(cfg, methods, out / "evaluation", episodes=cfg.train.eval_episodes, log=log)
+        baselines = {m: s["score"]["mean"] for m, s in summary["methods"].items() if not m.startswith("drl")}
     curve = render_training(
         out / "training.png", record.episodes, record.evaluations, record.updates, baselines=baselines,
         title=f"{cfg.env.benchmark}{' (dynamic)' if cfg.env.dynamic else ''}, {cfg.env.estimator}, {cfg.env.n_agents} agents",
@@ -65,13 +74,14 @@ def _report_text(cfg: ExperimentConfig, record: TrainLog, out: Path, curve: Path
     ]
     if last:
         lines.append(f"- last in-training evaluation (episode {last['episode']}): score {last['score']:.4f}, R² {last['r2']:.4f}")
-    lines += [
-        "",
-        f"![training curve]({curve.name})",
-        "",
-        f"## Final evaluation ({summary['episodes']} paired episodes; lower score is better)",
-        "",
-        (out / "evaluation" / "summary.md").read_text().split("\n", 1)[1].strip(),
-        "",
-    ]
+    lines += ["", f"![training curve]({curve.name})", ""]
+    if summary is None:
+        lines += [f"Stopped by {record.stopped_by} before the end: no final evaluation.", ""]
+    else:
+        lines += [
+            f"## Final evaluation ({summary['episodes']} paired episodes; lower score is better)",
+            "",
+            (out / "evaluation" / "summary.md").read_text().split("\n", 1)[1].strip(),
+            "",
+        ]
     return "\n".join(lines) + "\n"

@@ -51,6 +51,21 @@ def load_checkpoint(folder: Path, learner: Learner) -> dict:
     return state["counters"]
 
 
+def latest_checkpoint(run_dir: Path) -> Path:
+    """The newest checkpoint of a run folder: `final` if present, else the highest `episode_*`.
+
+    Raises:
+        FileNotFoundError: naming the folder, when it holds no checkpoint.
+    """
+    folder = Path(run_dir) / "checkpoints"
+    found = sorted(p for p in folder.glob("episode_*") if (p / STATE_FILE).is_file())
+    if (folder / "final" / STATE_FILE).is_file():
+        return folder / "final"
+    if not found:
+        raise FileNotFoundError(f"no checkpoint in {folder} (expected final/ or episode_*/ with {STATE_FILE})")
+    return found[-1]
+
+
 def _flatten_optimizer(sd: dict) -> tuple[dict[str, torch.Tensor], list]:
     tensors = {}
     for index, slots in sd["state"].items():

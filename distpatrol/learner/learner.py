@@ -57,10 +57,11 @@ class Learner:
         cfg = self.config
         obs = self.planes(sample.state, sample.agent)
         nxt = self.planes(sample.next_state, sample.agent)
-        action = torch.from_numpy(np.asarray(sample.action, dtype=np.int64)).to(self.device)
-        reward = torch.from_numpy(np.asarray(sample.reward, dtype=np.float32)).to(self.device)
-        discount = torch.from_numpy(np.asarray(sample.discount, dtype=np.float32)).to(self.device)
-        weight = torch.from_numpy(np.asarray(sample.info.weight, dtype=np.float32)).to(self.device)
+        # copies: decoded samples are read-only views of the received message
+        action = torch.tensor(sample.action, dtype=torch.int64, device=self.device)
+        reward = torch.tensor(sample.reward, dtype=torch.float32, device=self.device)
+        discount = torch.tensor(sample.discount, dtype=torch.float32, device=self.device)
+        weight = torch.tensor(sample.info.weight, dtype=torch.float32, device=self.device)
         q = self.online(obs).gather(1, action[:, None]).squeeze(1)
         with torch.no_grad():
             best = self.online(nxt).argmax(dim=1, keepdim=True)

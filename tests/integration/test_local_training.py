@@ -37,14 +37,14 @@ def test_train_command_writes_checkpoints_curve_and_report(tmp_path):
     log = json.loads((out / "train_log.json").read_text())
     assert log["updates"] and log["updates"][-1]["updates"] <= 50
     state = json.loads((out / "checkpoints" / "final" / "state.json").read_text())
-    assert state["updates"] == 50 and "policy_rng" in state["counters"]
+    assert state["updates"] == 50 and "policy_rng" in state["counters"]["workers"][0]
 
 
 def test_learning_steps_happen_and_evaluations_are_recorded(tmp_path):
     calls = []
 
     def fake_eval(cfg, net):
-        calls.append(sum(float(p.sum()) for p in net.parameters()))
+        calls.append(sum(float(p.detach().sum()) for p in net.parameters()))
         return {"score": 0.5, "r2": 0.0, "coverage": 1.0, "mean_idleness": 0.5}
 
     record = train_local(smoke("train.episodes=6", "train.eval_every=2"), tmp_path, evaluate=fake_eval)
@@ -71,3 +71,16 @@ def test_deadlocking_rate_limits_are_rejected_before_anything_starts(tmp_path):
     with pytest.raises(ConfigError, match="replay.error_buffer"):
         train_local(smoke("replay.samples_per_insert=1.0", "replay.error_buffer=1.0"), tmp_path)
     assert not list(tmp_path.iterdir())
+
+
+def test_resume_continues_the_learner_the_schedule_and_the_log(tmp_path):
+    first = train_local(smoke("train.episodes=4", "train.checkpoint_every=2"), tmp_path)
+    state = json.loads((first.final_checkpoint / "state.json").read_text())
+    again = train_local(smoke("train.episodes=8", "train.checkpoint_every=2"), tmp_path, resume=first.final_checkpoint)
+    resumed = json.loads((again.final_checkpoint / "state.json").read_text())
+    assert resumed["counters"]["episodes"] >= 8 and resumed["updates"] > state["updates"]
+    assert [e["episode"] for e in again.episodes] == list(range(1, len(again.episodes) + 1))
+    assert again.episodes[:4] == first.episodes[:4]  # the log carries on from the checkpoint
+    started = resumed["counters"]["workers"][0]["episodes_started"]
+    assert started > state["counters"]["workers"][0]["episodes_started"]
+

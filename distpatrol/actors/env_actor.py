@@ -1,0 +1,124 @@
+"""EnvActor: the env-worker role, an EnvWorker that publishes its StepBatches and applies published weights."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from distpatrol.actors.worker import EnvWorker
+from distpatrol.transport.codec import Codec, DecodeError, DropCounts
+from distpatrol.transport.keys import Keys
+from distpatrol.types import StepBatch, WeightsMsg
+
+
+class EnvActor:
+    """Steps an EnvWorker and publishes every StepBatch on its transitions key.
+
+    Weights arrive on `params/qnet` at any time (a transport thread keeps only the newest
+    version); they are loaded between steps, never during one. Finished episodes queue up until
+    `drain_episodes` takes them. `run` loops until `stop`; the local backend calls `step` instead.
+    """
+
+    def __init__(self, worker: EnvWorker, codec: Codec, keys: Keys, transport):
+        self.worker = worker
+        self.codec = codec
+        self.publisher = transport.publisher(keys.transitions(worker.worker_id))
+        transport.subscribe(keys.params("qnet"), self._on_params)
+        self._newest: WeightsMsg | None = None
+        self._episodes: list[dict] = []
+        self._episodes_lock = threading.Lock()
+        self._stop = threading.Event()
+        self.drops = DropCounts()
+        self.env_steps = 0
+        self.episodes = 0
+        self.messages_sent = 0
+        self.bytes_sent = 0
+        self.weights_applied = 0
+        self.started = time.monotonic()
+
+    def _on_params(self, key: str, payload: bytes) -> None:
+        try:
+            _, msg = self.codec.decode_weights(payload)
+        except DecodeError as error:
+            self.drops.add(error.reason)
+            return
+        newest = self._newest
+        if newest is None or msg.version > newest.version:
+            self._newest = msg
+
+    def apply_weights(self) -> bool:
+        """Load the newest weights received if they are newer than the acting ones."""
+        msg = self._newest
+        if msg is not None and self.worker.set_weights(msg):
+            self.weights_applied += 1
+            return True
+        return False
+
+    def start(self) -> None:
+        """Reset every lake and publish their initial states."""
+        self.apply_weights()
+        self._publish(self.worker.start())
+
+    def step(self) -> list[dict]:
+        """Apply newer weights, take one vectorized step and publish it; returns the episodes it finished."""
+        self.apply_weights()
+        batches, finished = self.worker.step()
+        for batch in batches:
+            self._publish(batch)
+        self.env_steps += 1
+        if finished:
+            self.episodes += len(finished)
+            with self._episodes_lock:
+                self._episodes.extend(finished)
+        return finished
+
+    def run(self, max_steps: int | None = None) -> int:
+        """Start, then step until `stop` (or `max_steps`); returns the steps taken."""
+        self.start()
+        steps = 0
+        while not self._stop.is_set() and (max_steps is None or steps < max_steps):
+            self.step()
+            steps += 1
+        return steps
+
+    def stop(self) -> None:
+        """Make `run` return after its current step."""
+        self._stop.set()
+
+    def counters(self) -> dict:
+        """The worker's schedule position and RNG state, for checkpoints."""
+        return self.worker.counters()
+
+    def restore(self, counters: dict) -> None:
+        """Continue a checkpointed worker (before `start`)."""
+        self.worker.restore(counters)
+
+    def drain_episodes(self) -> list[dict]:
+        """The finished episodes not taken yet."""
+        with self._episodes_lock:
+            taken, self._episodes = self._episodes, []
+        return taken
+
+    def stats(self) -> dict:
+        """Counters for progress lines and metrics."""
+        env = self.worker.env
+        elapsed = max(time.monotonic() - self.started, 1e-9)
+        return {
+            "worker": self.worker.worker_id,
+            "env_steps": self.env_steps,
+            "agent_steps": self.env_steps * env.batch * env.n_agents,
+            "agent_steps_per_s": self.env_steps * env.batch * env.n_agents / elapsed,
+            "episodes": self.episodes,
+            "messages_sent": self.messages_sent,
+            "bytes_sent": self.bytes_sent,
+            "weights_applied": self.weights_applied,
+            "policy_version": self.worker.version,
+            "epsilon": float(self.worker.lake_epsilon.mean()),
+            "dropped": dict(self.drops.counts),
+        }
+
+    def _publish(self, batch: StepBatch) -> None:
+        payload = self.codec.encode_step_batch(batch)
+        self.publisher.put(payload)
+        self.messages_sent += 1
+        self.bytes_sent += len(payload)

@@ -1,0 +1,170 @@
+"""Transport throughput: StepBatches from another process over Zenoh into the replay service, against raw Zenoh."""
+
+from __future__ import annotations
+
+import itertools
+import multiprocessing
+import threading
+import time
+
+import numpy as np
+
+from distpatrol.bench.replay import EPISODE_STEPS, POOL, _random_state, _stream
+from distpatrol.config.schema import ReplayConfig
+from distpatrol.replay.buffer import ReplayBuffer
+from distpatrol.replay.service import ReplayService
+from distpatrol.transport.codec import Codec, Limits
+from distpatrol.transport.endpoints import free_tcp_endpoint
+from distpatrol.transport.keys import Keys
+from distpatrol.transport.zenoh import ZenohTransport
+
+#: Run names of the two phases' keys: into the replay service, then raw.
+RUNS = ("bench-ingest", "bench-raw")
+#: How long to wait for the publisher to connect, and for the last messages of a phase.
+WAIT_S = 30.0
+
+
+def bench_transport(
+    *, seconds: float = 4.0, lakes: int = 16, n_agents: int = 4, height: int = 57, width: int = 60,
+    trail_length: int = 10, shared_memory: bool = False, seed: int = 0,
+) -> dict:
+    """Measure agent-transitions/s from a publisher process into a ReplayService, and raw Zenoh's rate.
+
+    A spawned child connects to this process's listener on 127.0.0.1 and publishes, for `seconds`
+    per phase, synthetic StepBatches of one worker (`lakes` x `n_agents`, episodes restarting every
+    EPISODE_STEPS steps). Phase 1 encodes each batch (its seq grows) and this process decodes and
+    inserts it with `ReplayService.ingest`; phase 2 puts already-encoded bytes of the same stream
+    and the receiver only counts them. Rates run from the first to the last receipt of a phase; raw
+    transitions/s takes phase 1's transitions per message.
+
+    Returns:
+        Rates, bytes per message, drops by reason, sequence gaps and the set-up.
+    """
+    codec = Codec(Limits(n_agents=n_agents, height=height, width=width, trail_length=trail_length))
+    buffer = ReplayBuffer(
+        ReplayConfig(capacity=200_000, min_size=64), n_agents=n_agents, height=height, width=width,
+        trail_length=trail_length, gamma=0.99,
+    )
+    service = ReplayService(buffer, codec, Keys(RUNS[0]))
+    _warm_up(lakes=lakes, n_agents=n_agents, height=height, width=width, trail_length=trail_length)
+    ingest, raw = _Meter(), _Meter()
+    endpoint = free_tcp_endpoint()
+    ctx = multiprocessing.get_context("spawn")
+    ours, theirs = ctx.Pipe()
+    shape = dict(lakes=lakes, n_agents=n_agents, height=height, width=width, trail_length=trail_length)
+    with ZenohTransport(listen=[endpoint], shared_memory=shared_memory) as transport:
+        transport.subscribe(Keys(RUNS[0]).transitions(0), lambda key, payload: ingest.add(
+            len(payload), service.ingest(key, payload)))
+        transport.subscribe(Keys(RUNS[1]).transitions(0), lambda key, payload: raw.add(len(payload), 0))
+        child = ctx.Process(
+            target=_publish, args=(theirs, endpoint, seconds, shared_memory, seed), kwargs=shape, daemon=True
+        )
+        child.start()
+        try:
+            for meter in (ingest, raw):
+                if not ours.poll(WAIT_S + seconds):
+                    raise RuntimeError(f"bench transport: the publisher stopped (exit code {child.exitcode})")
+                meter.wait(int(ours.recv_bytes()), WAIT_S)
+            ours.send_bytes(b"done")
+            child.join(WAIT_S)
+        finally:
+            if child.is_alive():
+                child.kill()
+    if child.exitcode != 0:
+        raise RuntimeError(f"bench transport: the publisher exited with code {child.exitcode}")
+    per_message = ingest.transitions / max(ingest.messages, 1)
+    return {
+        "bench": "transport",
+        "transitions_per_s": round(ingest.rate() * per_message, 1),
+        "messages_per_s": round(ingest.rate(), 1),
+        "bytes_per_message": round(ingest.bytes / max(ingest.messages, 1), 1),
+        "raw_transitions_per_s": round(raw.rate() * per_message, 1),
+        "raw_messages_per_s": round(raw.rate(), 1),
+        "ratio_vs_raw": round(ingest.rate() / raw.rate(), 3) if raw.rate() else None,
+        "messages": ingest.messages,
+        "raw_messages": raw.messages,
+        "transitions": ingest.transitions,
+        "dropped": dict(service.drops.counts),
+        "gaps": buffer.gaps,
+        "shared_memory": shared_memory,
+        "seconds": seconds,
+        "lakes": lakes,
+        "n_agents": n_agents,
+        "map_shape": [height, width],
+    }
+
+
+def _warm_up(*, lakes: int, n_agents: int, height: int, width: int, trail_length: int) -> None:
+    """Insert a few batches into a throwaway buffer, so the first timed insert loads no compiled kernels.
+
+    Loading them took 2.5-3 s while the publisher process was starting (27 ms alone).
+    """
+    rng = np.random.default_rng(0)
+    pool = [_random_state(rng, lakes, n_agents, height, width, trail_length)]
+    buffer = ReplayBuffer(
+        ReplayConfig(capacity=1024, min_size=1), n_agents=n_agents, height=height, width=width,
+        trail_length=trail_length, gamma=0.99,
+    )
+    for batch in itertools.islice(_stream(pool, rng, n_agents), 3):
+        buffer.add(batch)
+
+
+class _Meter:
+    """Messages, bytes and transitions received in one phase, with the first and last receipt times."""
+
+    def __init__(self):
+        self.messages = self.bytes = self.transitions = 0
+        self.first = self.last = 0.0
+        self.done = threading.Event()
+        self.expected: int | None = None
+
+    def add(self, size: int, transitions: int) -> None:
+        now = time.perf_counter()
+        if not self.messages:
+            self.first = now
+        self.last = now
+        self.messages += 1
+        self.bytes += size
+        self.transitions += transitions
+        if self.messages == self.expected:
+            self.done.set()
+
+    def wait(self, expected: int, timeout: float) -> None:
+        """Wait until `expected` messages have arrived; RuntimeError after `timeout` s."""
+        self.expected = expected
+        if self.messages >= expected:
+            self.done.set()
+        if not self.done.wait(timeout):
+            raise RuntimeError(f"bench transport: {self.messages} of {expected} messages arrived")
+
+    def rate(self) -> float:
+        """Messages per second between the first and the last receipt."""
+        span = self.last - self.first
+        return (self.messages - 1) / span if span > 0 else 0.0
+
+
+def _publish(
+    conn, endpoint: str, seconds: float, shared_memory: bool, seed: int, *, lakes: int, n_agents: int, height: int,
+    width: int, trail_length: int,
+) -> None:
+    """The publisher process: both phases on worker 0's key, each followed by its count as ASCII on `conn`.
+
+    Closes its session only when the receiver says so: closing earlier would drop what is in flight.
+    """
+    codec = Codec(Limits(n_agents=n_agents, height=height, width=width, trail_length=trail_length))
+    with ZenohTransport(connect=[endpoint], shared_memory=shared_memory) as transport:
+        for run, encoded in zip(RUNS, (False, True)):
+            rng = np.random.default_rng(seed)
+            pool = [_random_state(rng, lakes, n_agents, height, width, trail_length) for _ in range(POOL)]
+            batches = (codec.encode_step_batch(batch) for batch in _stream(pool, rng, n_agents))
+            if encoded:  # raw: the same bytes, built before the clock starts
+                batches = itertools.cycle([next(batches) for _ in range(2 * EPISODE_STEPS)])
+            publisher = transport.publisher(Keys(run).transitions(0))
+            if not publisher.wait_matching(WAIT_S):
+                raise SystemExit(f"no subscriber matched {run}")
+            sent, start = 0, time.perf_counter()
+            while time.perf_counter() - start < seconds:
+                publisher.put(next(batches))
+                sent += 1
+            conn.send_bytes(str(sent).encode())
+        conn.poll(WAIT_S)

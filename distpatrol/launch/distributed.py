@@ -1,0 +1,205 @@
+"""backend: ray — the driver: places the roles, follows their progress, evaluates, checkpoints and stops them cleanly."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+from typing import TextIO
+
+import numpy as np
+import torch
+
+from distpatrol.agents.dqn.networks import DuelingQNetwork
+from distpatrol.agents.dqn.weights import load_weights_bytes
+from distpatrol.config.load import dump_config
+from distpatrol.config.schema import ExperimentConfig
+from distpatrol.launch.local import TrainLog, resumed_log
+from distpatrol.launch.progress import Progress
+from distpatrol.launch.ray_backend import RayRoles, start_ray, stop_ray, wait
+from distpatrol.launch.signals import StopRequest
+from distpatrol.launch.roles import env_facts, make_codec, make_keys, open_transport
+from distpatrol.metrics.exporter import MetricsServer, write_targets
+from distpatrol.transport.codec import DecodeError
+from distpatrol.transport.endpoints import free_tcp_endpoint
+
+TARGETS_FILE = "prometheus_targets.json"
+
+
+def plan_endpoints(cfg: ExperimentConfig) -> dict[str, list[str]]:
+    """Listen and connect endpoints of each role: the replay service and the learner listen, the rest connect."""
+    t = cfg.transport
+    if t.mode == "client":
+        empty: dict[str, list[str]] = {}
+        for role in ("replay", "learner", "worker", "driver"):
+            empty[f"{role}_listen"], empty[f"{role}_connect"] = [], [t.router]
+        return empty
+    replay = f"tcp/{t.host}:{t.replay_port}" if t.replay_port else free_tcp_endpoint(t.host)
+    learner = f"tcp/{t.host}:{t.learner_port}" if t.learner_port else free_tcp_endpoint(t.host)
+    return {
+        "replay_listen": [replay], "replay_connect": [],
+        "learner_listen": [learner], "learner_connect": [replay],
+        "worker_listen": [], "worker_connect": [replay, learner],
+        "driver_listen": [], "driver_connect": [learner],
+    }
+
+
+class WeightsFollower:
+    """Keeps the newest Q-network weights the learner published (the driver's evaluation copy)."""
+
+    def __init__(self, cfg: ExperimentConfig, transport):
+        facts = env_facts(cfg)
+        self.codec = make_codec(cfg, facts)
+        self.net = DuelingQNetwork(facts.channels, facts.height, facts.width, preset=cfg.agent.network).eval()
+        self.version = 0
+        self._newest = None
+        transport.subscribe(make_keys(cfg).params("qnet"), self._on_params)
+
+    def _on_params(self, key: str, payload: bytes) -> None:
+        try:
+            _, msg = self.codec.decode_weights(payload)
+        except DecodeError:
+            return
+        if self._newest is None or msg.version > self._newest.version:
+            self._newest = msg
+
+    def current(self) -> torch.nn.Module:
+        """The network with the newest weights loaded."""
+        msg = self._newest
+        if msg is not None and msg.version > self.version:
+            load_weights_bytes(self.net, msg.blob)
+            self.version = msg.version
+        return self.net
+
+
+def train_distributed(
+    cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, evaluate=None, resume: Path | None = None,
+    seconds: float | None = None, on_status=None,
+) -> TrainLog:
+    """Train with every role a Ray actor until cfg.train.episodes (or learner.steps, or `seconds`, or a signal).
+
+    Writes config.yaml, prometheus_targets.json, checkpoints, train_log.json (with every role's
+    last stats) into `out`. On Ctrl-C or SIGTERM the workers stop first, the learner writes a
+    last checkpoint, then every actor, Zenoh session, metrics port and the embedded Ray go away.
+    `on_status(stats, elapsed_s)` sees every poll of the roles' stats (benchmarks use it).
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    text = dump_config(cfg)
+    (out / "config.yaml").write_text(text)
+    endpoints = plan_endpoints(cfg)
+    record = TrainLog()
+    t = cfg.train
+    started_ray = start_ray(cfg, out)
+    roles = driver = metrics = None
+    stats: dict = {}
+    try:
+        with StopRequest() as stop:
+            roles = RayRoles(cfg, text, endpoints)
+            if resume is not None:
+                counters = roles.learner.call("restore", str(resume))
+                record = resumed_log(out, counters["episodes"])
+                for worker, saved in zip(roles.workers, counters["workers"]):
+                    worker.call("restore", saved)
+            driver = open_transport(cfg, listen=endpoints["driver_listen"], connect=endpoints["driver_connect"])
+            follower = WeightsFollower(cfg, driver)
+            stats = {}
+            if cfg.metrics.enabled:
+                metrics = MetricsServer("driver", "0", lambda: stats.get("driver", {}), host=cfg.metrics.host, port=cfg.metrics.port)
+                infos = [roles.replay_info, roles.learner_info, *roles.worker_info]
+                write_targets(out / TARGETS_FILE, [metrics.target] + [i["metrics"] for i in infos if i["metrics"]])
+            for role in roles.all:
+                role.start_run()
+            progress = Progress("train", t.episodes, log=log, every_s=5.0)
+            next_eval = (len(record.episodes) // t.eval_every + 1) * t.eval_every
+            next_ckpt = (len(record.episodes) // t.checkpoint_every + 1) * t.checkpoint_every
+            begin = time.monotonic()
+            while not stop.event.is_set():
+                stop.event.wait(t.status_every_s)
+                for worker in roles.workers:
+                    for ep in worker.call("drain_episodes"):
+                        record.episodes.append({"episode": len(record.episodes) + 1, **ep})
+                done = len(record.episodes)
+                roles.learner.call("set_episodes", done)
+                stats = _poll(roles)
+                learner = stats["learner"]
+                loss = roles.learner.call("take_loss")
+                if np.isfinite(loss):
+                    record.updates.append({"updates": learner["updates"], "episode": done, "loss": loss})
+                for role in roles.failed():
+                    if role.name != "worker":
+                        raise RuntimeError(f"the {role.name} actor crashed; see the Ray logs under /tmp/ray/session_latest/logs")
+                    role.restarts += 1
+                    print(f"[train] worker {role.ident} crashed and was restarted ({role.restarts})", file=log)
+                    role.start_run()
+                if evaluate is not None and done >= next_eval:
+                    record.evaluations.append({"episode": done, "updates": learner["updates"], **evaluate(cfg, follower.current())})
+                    next_eval += t.eval_every
+                if done >= next_ckpt:
+                    roles.learner.call("save", str(out / "checkpoints" / f"episode_{done:06d}"), _counters(record, roles, stats))
+                    next_ckpt += t.checkpoint_every
+                elapsed = time.monotonic() - begin
+                if on_status is not None:
+                    on_status(stats, elapsed)
+                workers = stats["workers"]
+                stats["driver"] = {"episodes": done}
+                progress.update(
+                    done,
+                    env_steps_s=sum(w["env_steps"] for w in workers) * cfg.env.batch / max(elapsed, 1e-9),
+                    updates_s=learner["updates_per_s"], replay=stats["replay"]["size"], lag=learner["policy_lag"],
+                    eps=float(np.mean([w["epsilon"] for w in workers])), loss=learner["loss"],
+                    eval=record.evaluations[-1]["score"] if record.evaluations else float("nan"),
+                )
+                if done >= t.episodes or (cfg.learner.steps and learner["updates"] >= cfg.learner.steps):
+                    break
+                if seconds is not None and elapsed >= seconds:
+                    break
+            record.stopped_by = stop.signal
+            if stop.signal:
+                print(f"\n[train] {stop.signal}: stopping the workers, checkpointing the learner", file=log)
+            progress.close()
+            for worker in roles.workers:  # stop stepping, but keep the sessions open until replay has everything
+                worker.call("stop")
+            wait([w.running for w in roles.workers if w.running is not None], timeout=60)
+            stats = _settle(roles)
+            final = roles.learner.call("save", str(out / "checkpoints" / "final"), _counters(record, roles, stats))
+            record.final_checkpoint = Path(final)
+    finally:
+        if driver is not None:
+            driver.close()
+        if metrics is not None:
+            metrics.close()
+        if roles is not None:
+            roles.close()
+        stop_ray(started_ray)
+    logged = {"episodes": record.episodes, "evaluations": record.evaluations, "updates": record.updates}
+    (out / "train_log.json").write_text(json.dumps({**logged, "roles": stats}, indent=1, default=float))
+    return record
+
+
+def _settle(roles: RayRoles, timeout: float = 10.0) -> dict:
+    """Stats once the replay service has accounted for every message the stopped workers sent (or after `timeout`)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        stats = _poll(roles)
+        sent = sum(w["messages_sent"] for w in stats["workers"])
+        replay = stats["replay"]
+        if replay["messages"] + sum(replay["dropped"].values()) >= sent or time.monotonic() > deadline:
+            return stats
+        time.sleep(0.1)
+
+
+def _poll(roles: RayRoles) -> dict:
+    """Every role's stats (a closed worker keeps its last ones)."""
+    stats = {"replay": roles.replay.call("stats"), "learner": roles.learner.call("stats")}
+    stats["workers"] = [w.last_stats if w.closed else w.call("stats") for w in roles.workers]
+    return stats
+
+
+def _counters(record: TrainLog, roles: RayRoles, stats: dict) -> dict:
+    """What a resumed run needs besides the learner: the episode count and each worker's schedule and RNG."""
+    return {
+        "episodes": len(record.episodes),
+        "env_steps": sum(w["env_steps"] for w in stats["workers"]),
+        "workers": [w.saved_counters if w.closed else w.call("counters") for w in roles.workers],
+    }

@@ -1,0 +1,179 @@
+"""backend: ray — starting or joining Ray, and the roles as Ray actors (the one module that imports ray)."""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+from dataclasses import dataclass
+from pathlib import Path
+
+import ray
+from ray.util.placement_group import placement_group, remove_placement_group
+from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy
+
+from distpatrol.config.load import parse_config
+from distpatrol.config.schema import ExperimentConfig
+
+#: Environment of every embedded-Ray process: every Ray socket on loopback (MACHINE_FACTS §Ray).
+LOOPBACK_ENV = {"RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0"}
+
+
+def start_ray(cfg: ExperimentConfig, run_dir: Path) -> bool:
+    """Join the cluster at ray.address, or start an embedded Ray; returns whether this call started it.
+
+    An embedded Ray keeps token authentication on with a fresh token of this run (file mode 0600
+    in the run folder, handed to Ray through RAY_AUTH_TOKEN), so it never writes ~/.ray. On a
+    cluster the token comes from the environment, as `ray job submit` provides it.
+    """
+    if ray.is_initialized():
+        return False
+    r = cfg.ray
+    if r.address:
+        ray.init(address=r.address, include_dashboard=False, log_to_driver=False)
+        return False
+    os.environ.update(LOOPBACK_ENV)
+    token_file = run_dir / "ray_auth_token"
+    if not os.environ.get("RAY_AUTH_TOKEN"):
+        run_dir.mkdir(parents=True, exist_ok=True)
+        token_file.write_text(secrets.token_hex(32))
+        token_file.chmod(0o600)
+        os.environ["RAY_AUTH_TOKEN"] = token_file.read_text()
+    ray.init(
+        address="local", num_cpus=r.num_cpus, num_gpus=0 if not r.learner_gpus else None, include_dashboard=False,
+        _node_ip_address=r.node_ip, log_to_driver=False, configure_logging=False,
+    )
+    return True
+
+
+def stop_ray(started: bool) -> None:
+    """Shut Ray down if this process started it."""
+    if started and ray.is_initialized():
+        ray.shutdown()
+
+
+class RoleHost:
+    """Hosts one role inside a Ray actor process: builds it from the config text, serves its metrics.
+
+    Every method takes and returns plain values (str, int, float, JSON text), so nothing of ours
+    needs pickling; the data itself moves over Zenoh.
+    """
+
+    def __init__(self, role: str, config_text: str, ident: int, listen: list[str], connect: list[str]):
+        from distpatrol.launch.hosted import HostedRole
+
+        cfg = parse_config(ExperimentConfig, config_text, source="driver config")
+        self.hosted = HostedRole(role, cfg, ident, listen=listen, connect=connect)
+
+    def ready(self) -> str:
+        """JSON: the role's metrics endpoint (once constructed)."""
+        return json.dumps(self.hosted.describe())
+
+    def run(self) -> int:
+        """The role's loop (workers step, the learner trains; the replay service just serves)."""
+        return self.hosted.run()
+
+    def call(self, method: str, args_json: str = "[]") -> str:
+        """Invoke a whitelisted role method with JSON arguments; JSON result."""
+        return json.dumps(self.hosted.call(method, json.loads(args_json)), default=float)
+
+    def close(self) -> None:
+        """Stop the role, close its transport and metrics endpoint."""
+        self.hosted.close()
+
+
+@dataclass
+class RemoteRole:
+    """A role's actor handle and its in-flight `run` call."""
+
+    name: str
+    ident: int
+    handle: object
+    running: object | None = None
+    restarts: int = 0
+    closed: bool = False
+    last_stats: dict | None = None
+    """Stats and counters taken just before `close` (a closed role answers no calls)."""
+    saved_counters: dict | None = None
+
+    def call(self, method: str, *args, timeout: float = 30.0):
+        """Call a role method and wait for its JSON result."""
+        return json.loads(ray.get(self.handle.call.remote(method, json.dumps(args)), timeout=timeout))
+
+    def close(self, timeout: float = 30.0) -> None:
+        """Keep the role's last stats (and a worker's counters), then stop its loop and close it."""
+        if self.closed:
+            return
+        self.last_stats = self.call("stats")
+        if self.name == "worker":
+            self.saved_counters = self.call("counters")
+        ray.get(self.handle.close.remote(), timeout=timeout)
+        self.closed = True
+
+    def start_run(self) -> None:
+        """Start (or restart) the role's loop."""
+        self.running = self.handle.run.remote()
+
+
+class RayRoles:
+    """Places the replay service, the learner and the env workers as Ray actors in one placement group."""
+
+    def __init__(self, cfg: ExperimentConfig, config_text: str, endpoints: dict[str, list[str]]):
+        r = cfg.ray
+        bundles = [{"CPU": r.replay_cpus}, {"CPU": r.learner_cpus, **({"GPU": r.learner_gpus} if r.learner_gpus else {})}]
+        bundles += [{"CPU": r.worker_cpus} for _ in range(cfg.train.workers)]
+        self.group = placement_group(bundles, strategy=r.placement)
+        ray.get(self.group.ready(), timeout=60)
+        host = ray.remote(RoleHost)
+
+        def place(index: int, cpus: float, gpus: float, restarts: int, name: str, ident: int) -> RemoteRole:
+            handle = host.options(
+                num_cpus=cpus, num_gpus=gpus, max_restarts=restarts, max_concurrency=4,
+                scheduling_strategy=PlacementGroupSchedulingStrategy(self.group, placement_group_bundle_index=index),
+            ).remote(name, config_text, ident, endpoints[f"{name}_listen"], endpoints[f"{name}_connect"])
+            return RemoteRole(name, ident, handle)
+
+        self.replay = place(0, r.replay_cpus, 0, 0, "replay", 0)
+        self.replay_info = json.loads(ray.get(self.replay.handle.ready.remote(), timeout=120))
+        self.learner = place(1, r.learner_cpus, r.learner_gpus, 0, "learner", 0)
+        self.learner_info = json.loads(ray.get(self.learner.handle.ready.remote(), timeout=120))
+        self.workers = [place(2 + w, r.worker_cpus, 0, r.max_restarts, "worker", w) for w in range(cfg.train.workers)]
+        self.worker_info = [json.loads(i) for i in ray.get([w.handle.ready.remote() for w in self.workers], timeout=120)]
+
+    @property
+    def all(self) -> list[RemoteRole]:
+        """Every role, replay first."""
+        return [self.replay, self.learner, *self.workers]
+
+    def failed(self) -> list[RemoteRole]:
+        """Roles whose loop ended with an error (an actor crash); restartable workers get their loop back."""
+        pending = {r.running: r for r in self.all if r.running is not None}
+        if not pending:
+            return []
+        done, _ = ray.wait(list(pending), num_returns=len(pending), timeout=0)
+        crashed = []
+        for ref in done:
+            role = pending[ref]
+            try:
+                ray.get(ref)
+                role.running = None
+            except (ray.exceptions.RayActorError, ray.exceptions.RayTaskError):
+                crashed.append(role)
+        return crashed
+
+    def close(self) -> None:
+        """Stop and close every role, then free the actors and the placement group."""
+        for role in reversed(self.all):
+            try:
+                role.close()
+            except (ray.exceptions.RayError, TimeoutError):
+                pass
+        for role in self.all:
+            ray.kill(role.handle, no_restart=True)
+        remove_placement_group(self.group)
+
+
+def wait(refs: list, timeout: float) -> None:
+    """Wait for `refs` (role loops returning after stop), up to `timeout` seconds."""
+    if refs:
+        ray.wait(refs, num_returns=len(refs), timeout=timeout)

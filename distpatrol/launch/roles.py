@@ -1,0 +1,125 @@
+"""Build the three roles and their transport from a config: the one composition both backends use."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from distpatrol.actors.env_actor import EnvActor
+from distpatrol.actors.worker import EnvWorker
+from distpatrol.agents.dqn.networks import DuelingQNetwork
+from distpatrol.agents.dqn.policy import QPolicy
+from distpatrol.config.schema import ExperimentConfig
+from distpatrol.launch.envs import make_vec_env
+from distpatrol.learner.learner import Learner
+from distpatrol.learner.learner_actor import LearnerActor
+from distpatrol.replay.buffer import ReplayBuffer
+from distpatrol.replay.rate_limiter import check_rate_limits
+from distpatrol.replay.service import ReplayService
+from distpatrol.transport.codec import Codec, Limits
+from distpatrol.transport.keys import Keys
+
+#: Worker w's environment seed is run.seed + w * WORKER_SEED_STRIDE (worker 0 keeps run.seed).
+WORKER_SEED_STRIDE = 1_000_003
+
+
+@dataclass(frozen=True)
+class EnvFacts:
+    """What the learner and the codec need to know of the environment: shapes and the navigation plane."""
+
+    channels: int
+    height: int
+    width: int
+    n_agents: int
+    trail_length: int
+    navigation: np.ndarray
+
+
+def env_facts(cfg: ExperimentConfig) -> EnvFacts:
+    """Shapes of the configured environment (built with a single lake)."""
+    env = make_vec_env(dataclasses.replace(cfg.env, batch=1), cfg.benchmark, seed=cfg.run.seed)
+    return EnvFacts(len(env.channels), env.height, env.width, env.n_agents, cfg.env.trail_length, env.navigation)
+
+
+def make_codec(cfg: ExperimentConfig, facts: EnvFacts) -> Codec:
+    """The strict codec with shapes and limits from the config."""
+    limits = Limits(
+        n_agents=facts.n_agents, height=facts.height, width=facts.width, trail_length=facts.trail_length,
+        max_lakes=cfg.env.batch, max_sample=cfg.learner.batch_size,
+        max_message_bytes=int(cfg.transport.max_message_mb * 2**20),
+    )
+    return Codec(limits)
+
+
+def make_keys(cfg: ExperimentConfig) -> Keys:
+    """The run's key expressions."""
+    return Keys(cfg.run.name)
+
+
+def worker_seed(cfg: ExperimentConfig, worker_id: int) -> int:
+    """Seed of worker `worker_id`'s environment and exploration."""
+    return cfg.run.seed + worker_id * WORKER_SEED_STRIDE
+
+
+def make_env_actor(cfg: ExperimentConfig, worker_id: int, transport, facts: EnvFacts | None = None) -> EnvActor:
+    """An env worker whose Q-network starts from the learner's initial weights (same seed) on the CPU."""
+    facts = facts or env_facts(cfg)
+    seed = worker_seed(cfg, worker_id)
+    env = make_vec_env(cfg.env, cfg.benchmark, seed=seed)
+    torch.manual_seed(cfg.run.seed)
+    net = DuelingQNetwork(facts.channels, facts.height, facts.width, preset=cfg.agent.network).eval()
+    policy = QPolicy(net, env.batch, device=torch.device("cpu"), seed=seed)
+    worker = EnvWorker(
+        worker_id=worker_id, env=env, policy=policy, agent=cfg.agent, total_episodes=cfg.train.episodes,
+        n_workers=cfg.train.workers,
+    )
+    return EnvActor(worker, make_codec(cfg, facts), make_keys(cfg), transport)
+
+
+def make_replay_service(cfg: ExperimentConfig, transport, *, block_inserts: bool, facts: EnvFacts | None = None) -> ReplayService:
+    """The replay buffer behind the transport, attached (subscribed and serving)."""
+    facts = facts or env_facts(cfg)
+    check_rate_limits(
+        cfg.replay, batch_size=cfg.learner.batch_size, inserts_per_step=cfg.env.batch * facts.n_agents * cfg.train.workers
+    )
+    buffer = ReplayBuffer(
+        cfg.replay, n_agents=facts.n_agents, height=facts.height, width=facts.width,
+        trail_length=facts.trail_length, gamma=cfg.learner.gamma, seed=cfg.run.seed,
+    )
+    service = ReplayService(buffer, make_codec(cfg, facts), make_keys(cfg), block_inserts=block_inserts)
+    service.attach(transport)
+    return service
+
+
+def make_learner_actor(cfg: ExperimentConfig, transport, *, prefetch: int, facts: EnvFacts | None = None) -> LearnerActor:
+    """The learner behind the transport (prefetch 0: one synchronous request per update)."""
+    facts = facts or env_facts(cfg)
+    learner = Learner(
+        config=cfg.learner, preset=cfg.agent.network, input_shape=(facts.channels, facts.height, facts.width),
+        navigation=facts.navigation, layout=cfg.env.observation, seed=cfg.run.seed,
+    )
+    return LearnerActor(
+        learner, make_codec(cfg, facts), make_keys(cfg), transport, replay=cfg.replay,
+        total_episodes=cfg.train.episodes, weights_every=cfg.train.weights_every, prefetch=prefetch,
+        timeout_s=cfg.transport.sample_timeout_s,
+    )
+
+
+def open_transport(cfg: ExperimentConfig, *, listen: list[str] = (), connect: list[str] = ()):
+    """The configured transport for one process: loopback (local only) or a Zenoh session."""
+    kind = cfg.transport.kind
+    if kind == "auto":
+        kind = "loopback" if cfg.backend == "local" else "zenoh"
+    if kind == "loopback":
+        from distpatrol.transport.loopback import LoopbackBus, LoopbackTransport
+
+        return LoopbackTransport(LoopbackBus())
+    from distpatrol.transport.zenoh import ZenohTransport
+
+    t = cfg.transport
+    if t.mode == "client":
+        listen, connect = [], [t.router]
+    return ZenohTransport(mode=t.mode, listen=list(listen), connect=list(connect), shared_memory=t.shared_memory)

@@ -1,0 +1,194 @@
+"""LearnerActor: the learner role, which pulls samples from the replay service, trains, and publishes priorities and weights."""
+
+from __future__ import annotations
+
+import hashlib
+import queue
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from distpatrol.agents.dqn.schedules import beta_at
+from distpatrol.agents.dqn.weights import weights_to_bytes
+from distpatrol.config.schema import ReplayConfig
+from distpatrol.learner.checkpoint import load_checkpoint, save_checkpoint
+from distpatrol.learner.learner import Learner
+from distpatrol.transport.codec import Codec, DecodeError, DropCounts
+from distpatrol.transport.keys import Keys
+from distpatrol.types import Sample
+
+
+class LearnerActor:
+    """A Learner behind the transport.
+
+    Samples come from the replay service's queryable. With `prefetch` > 0 a thread keeps that many
+    requests answered ahead (`run`), so an update never waits on one round trip; with 0 each
+    `update` asks and waits (the local backend, deterministic). After each update the new
+    priorities are published; every `weights_every` updates, the weights too.
+    """
+
+    #: Pause before asking again after a "not yet" reply.
+    RETRY_S = 0.01
+
+    def __init__(
+        self, learner: Learner, codec: Codec, keys: Keys, transport, *, replay: ReplayConfig, total_episodes: int,
+        weights_every: int, prefetch: int = 0, timeout_s: float = 5.0,
+    ):
+        self.learner = learner
+        self.codec = codec
+        self.keys = keys
+        self.transport = transport
+        self.replay = replay
+        self.total_episodes = total_episodes
+        self.weights_every = weights_every
+        self.timeout_s = timeout_s
+        self.priorities = transport.publisher(keys.priorities)
+        self.weights = transport.publisher(keys.params("qnet"))
+        self.prefetched: queue.Queue[Sample] = queue.Queue(maxsize=max(prefetch, 1))
+        self.prefetch = prefetch
+        self._stop = threading.Event()
+        self.lock = threading.Lock()
+        """Serialises updates with the driver's calls (target copies, checkpoints) on other threads."""
+        self.drops = DropCounts()
+        self.episodes = 0
+        self.request_id = 0
+        self.weights_published = 0
+        self.sample_wait_s = 0.0
+        self.last_metrics: dict = {}
+        self.loss_window: list[float] = []
+        self.policy_lag = float("nan")
+        self.started = time.monotonic()
+
+    # ------------------------------------------------------------------ control
+    def set_episodes(self, episodes: int) -> None:
+        """Training episodes finished so far: anneals beta and drives episode-counted target copies."""
+        with self.lock:
+            self.episodes = episodes
+            self.learner.on_episodes(episodes)
+
+    def publish_weights(self) -> int:
+        """Publish the online weights with a new version; returns the version."""
+        with self.lock:
+            msg = self.learner.get_weights()
+        self.weights.put(self.codec.encode_weights(msg, "qnet"))
+        self.weights_published += 1
+        return msg.version
+
+    def save(self, folder: str, counters: dict) -> str:
+        """Checkpoint the learner and the driver's counters into `folder`."""
+        with self.lock:
+            return str(save_checkpoint(Path(folder), self.learner, counters))
+
+    def restore(self, folder: str) -> dict:
+        """Load a checkpoint; returns the driver's counters saved with it."""
+        with self.lock:
+            return load_checkpoint(Path(folder), self.learner)
+
+    def weights_digest(self) -> str:
+        """sha256 of the online weights (safetensors bytes): equal digests, equal networks."""
+        return hashlib.sha256(weights_to_bytes(self.learner.online)).hexdigest()
+
+    def stop(self) -> None:
+        """Make `run` and the prefetch thread return."""
+        self._stop.set()
+
+    # ------------------------------------------------------------------ training
+    def update(self) -> dict | None:
+        """One update on the next sample (None when the replay service has none to give yet)."""
+        sample = self._next_sample()
+        if sample is None:
+            return None
+        return self.train_on(sample)
+
+    def train_on(self, sample: Sample) -> dict:
+        """One double-DQN update on `sample`, then priorities (and, every weights_every updates, weights) out."""
+        with self.lock:
+            metrics, priorities = self.learner.step(sample)
+        self.priorities.put(self.codec.encode_priorities(sample.info.index, sample.info.generation, priorities))
+        self.policy_lag = float(self.learner.version - np.mean(sample.version)) * self.weights_every
+        if self.learner.updates % self.weights_every == 0:
+            self.publish_weights()
+        self.last_metrics = metrics
+        self.loss_window.append(metrics["loss"])
+        return metrics
+
+    def run(self, max_updates: int | None = None) -> int:
+        """Train until `stop` (or `max_updates`), prefetching samples on a thread; returns the updates done."""
+        fetcher = threading.Thread(target=self._prefetch_loop, name="sample-prefetch", daemon=True)
+        fetcher.start()
+        done = 0
+        try:
+            while not self._stop.is_set() and (max_updates is None or done < max_updates):
+                waited = time.monotonic()
+                try:
+                    sample = self.prefetched.get(timeout=0.1)
+                except queue.Empty:
+                    self.sample_wait_s += time.monotonic() - waited
+                    continue
+                self.sample_wait_s += time.monotonic() - waited
+                self.train_on(sample)
+                done += 1
+        finally:
+            self._stop.set()
+            fetcher.join(timeout=self.timeout_s + 1.0)
+        return done
+
+    def take_loss(self) -> float:
+        """Mean loss since the last call (NaN when no update happened)."""
+        window, self.loss_window = self.loss_window, []
+        return float(np.mean(window)) if window else float("nan")
+
+    def stats(self) -> dict:
+        """Counters for progress lines and metrics."""
+        elapsed = max(time.monotonic() - self.started, 1e-9)
+        return {
+            "updates": self.learner.updates,
+            "updates_per_s": self.learner.updates / elapsed,
+            "version": self.learner.version,
+            "weights_published": self.weights_published,
+            "loss": self.last_metrics.get("loss", float("nan")),
+            "policy_lag": self.policy_lag,
+            "sample_wait_s": self.sample_wait_s,
+            "target_copies": self.learner.target_copies,
+            "dropped": dict(self.drops.counts),
+        }
+
+    # ------------------------------------------------------------------ samples
+    def _request(self) -> Sample | None:
+        """Ask the replay service for one batch; None on "not yet", a timeout or a bad reply."""
+        self.request_id += 1
+        beta = beta_at(self.replay, self.episodes, self.total_episodes)
+        request = self.codec.encode_sample_request(self.learner.config.batch_size, beta, self.request_id)
+        reply = self.transport.request(self.keys.sample, request, self.timeout_s)
+        if reply is None:
+            self.drops.add("timeout")
+            return None
+        try:
+            _, sample = self.codec.decode_sample(reply)
+        except DecodeError as error:
+            self.drops.add(error.reason)
+            return None
+        return sample
+
+    def _next_sample(self) -> Sample | None:
+        if self.prefetch:
+            try:
+                return self.prefetched.get_nowait()
+            except queue.Empty:
+                pass
+        return self._request()
+
+    def _prefetch_loop(self) -> None:
+        while not self._stop.is_set():
+            sample = self._request()
+            if sample is None:
+                self._stop.wait(self.RETRY_S)
+                continue
+            while not self._stop.is_set():
+                try:
+                    self.prefetched.put(sample, timeout=0.1)
+                    break
+                except queue.Full:
+                    continue

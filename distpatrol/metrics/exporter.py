@@ -1,0 +1,109 @@
+"""MetricsServer: exports a role's stats() as distpatrol_* Prometheus metrics, read at scrape time."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+from prometheus_client import CollectorRegistry, ProcessCollector, start_http_server
+from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
+
+PREFIX = "distpatrol_"
+
+
+@dataclass(frozen=True)
+class Metric:
+    """How one stats key is exported: a counter (`_total` added) or a gauge, in base units."""
+
+    name: str
+    """Metric name after the `distpatrol_` prefix (snake_case, base units such as seconds or bytes)."""
+    kind: str
+    """counter or gauge."""
+    doc: str
+    """HELP text."""
+
+
+#: What every role reports; a key missing from a role's stats is simply not exported by it.
+METRICS: dict[str, Metric] = {
+    "env_steps": Metric("env_steps", "counter", "Vectorized environment steps taken by the worker."),
+    "agent_steps": Metric("agent_steps", "counter", "Agent moves taken by the worker."),
+    "episodes": Metric("episodes", "counter", "Episodes finished."),
+    "messages_sent": Metric("transition_messages_sent", "counter", "Transition messages published."),
+    "bytes_sent": Metric("transition_bytes_sent", "counter", "Bytes of transition messages published."),
+    "weights_applied": Metric("weights_applied", "counter", "Weight versions loaded by the worker."),
+    "policy_version": Metric("policy_version", "gauge", "Version of the weights acting in the worker."),
+    "epsilon": Metric("epsilon", "gauge", "Mean exploration probability of the worker's lakes."),
+    "size": Metric("replay_size", "gauge", "Agent-transitions held by the replay buffer."),
+    "capacity": Metric("replay_capacity", "gauge", "Agent-transitions the replay buffer can hold."),
+    "bytes": Metric("replay_bytes", "gauge", "Bytes allocated by the replay buffer."),
+    "messages": Metric("transition_messages_received", "counter", "Valid transition messages ingested."),
+    "ingested": Metric("replay_inserted", "counter", "Agent-transitions inserted into replay."),
+    "gaps": Metric("transition_gaps", "counter", "Transition messages missing from the workers' sequences."),
+    "evicted": Metric("replay_evicted", "counter", "Transitions overwritten or orphaned while live."),
+    "samples_served": Metric("replay_samples_served", "counter", "Sample batches served to the learner."),
+    "not_ready": Metric("replay_sample_not_ready", "counter", "Sample requests answered with not yet."),
+    "updates": Metric("learner_updates", "counter", "Q-network updates."),
+    "weights_published": Metric("weights_published", "counter", "Weight versions published by the learner."),
+    "loss": Metric("learner_loss", "gauge", "Mean TD loss of the last logged window."),
+    "policy_lag": Metric("policy_lag_updates", "gauge", "Learner updates between the acting weights and the learner, mean over the last batch."),
+    "sample_wait_s": Metric("learner_sample_wait_seconds", "counter", "Time the learner waited for samples."),
+}
+
+
+class StatsCollector:
+    """A Prometheus collector that reads `stats()` when scraped, labelled with role and id (low cardinality)."""
+
+    def __init__(self, role: str, ident: str, stats: Callable[[], Mapping]):
+        self.role, self.ident, self.stats = role, ident, stats
+
+    def collect(self):
+        """Yield one family per known stats key; `dropped` (a reason -> count map) becomes a labelled counter."""
+        labels = ["role", "id"]
+        values = self.stats()
+        for key, metric in METRICS.items():
+            value = values.get(key)
+            if value is None:
+                continue
+            family = (CounterMetricFamily if metric.kind == "counter" else GaugeMetricFamily)(
+                PREFIX + metric.name, metric.doc, labels=labels
+            )
+            family.add_metric([self.role, self.ident], float(value))
+            yield family
+        dropped = values.get("dropped")
+        if dropped is not None:
+            family = CounterMetricFamily(PREFIX + "messages_dropped", "Messages rejected, by reason.", labels=[*labels, "reason"])
+            for reason, count in sorted(dropped.items()):
+                family.add_metric([self.role, self.ident, reason], float(count))
+            yield family
+
+
+class MetricsServer:
+    """Serves one role's /metrics over HTTP; `port` is the one bound (a free one when asked for 0)."""
+
+    def __init__(self, role: str, ident: str, stats: Callable[[], Mapping], *, host: str = "127.0.0.1", port: int = 0):
+        self.registry = CollectorRegistry(auto_describe=False)
+        self.registry.register(StatsCollector(role, ident, stats))
+        ProcessCollector(namespace="distpatrol", registry=self.registry)  # CPU seconds, memory, open fds
+        self.server, self.thread = start_http_server(port, addr=host, registry=self.registry)
+        self.host, self.port = host, self.server.server_port
+        self.role, self.ident = role, ident
+
+    @property
+    def target(self) -> dict:
+        """This endpoint as a Prometheus file_sd entry."""
+        return {"targets": [f"{self.host}:{self.port}"], "labels": {"role": self.role, "id": self.ident}}
+
+    def close(self) -> None:
+        """Stop serving and free the port."""
+        self.server.shutdown()
+        self.server.server_close()
+        self.thread.join(timeout=5)
+
+
+def write_targets(path: Path, targets: list[dict]) -> Path:
+    """Write the scrape targets as a Prometheus file_sd JSON list; returns the path."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(targets, indent=1) + "\n")
+    return path

@@ -1,0 +1,90 @@
+"""Every Zenoh key expression of a run, under `distpatrol/<run>/`."""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+#: Networks whose parameters are broadcast.
+NETS = ("qnet", "vae")
+
+_CHUNK = re.compile(r"[A-Za-z0-9_.-]+")
+
+
+def _chunk(what: str, value: str) -> str:
+    """`value` if it is one safe key chunk (letters, digits, `_`, `.`, `-`), else ValueError."""
+    if not isinstance(value, str) or not _CHUNK.fullmatch(value):
+        raise ValueError(f"{what} {value!r}: expected a non-empty name of letters, digits, '_', '.' or '-'")
+    return value
+
+
+def _index(what: str, value: int) -> int:
+    """`value` if it is an int >= 0 (not a bool), else ValueError."""
+    if type(value) is not int or value < 0:
+        raise ValueError(f"{what} {value!r}: expected an int >= 0")
+    return value
+
+
+@dataclass(frozen=True)
+class Keys:
+    """Key expressions of one run.
+
+    Examples:
+        >>> keys = Keys("demo")
+        >>> keys.transitions(3), keys.transitions_all, keys.params("qnet")
+        ('distpatrol/demo/transitions/3', 'distpatrol/demo/transitions/*', 'distpatrol/demo/params/qnet')
+        >>> keys.transitions_worker("distpatrol/demo/transitions/3")
+        3
+    """
+
+    run: str
+    """Run name: letters, digits, `_`, `.` and `-`."""
+
+    def __post_init__(self):
+        _chunk("run", self.run)
+
+    @property
+    def prefix(self) -> str:
+        """`distpatrol/<run>`."""
+        return f"distpatrol/{self.run}"
+
+    def transitions(self, worker: int) -> str:
+        """Where worker `worker` publishes its StepBatches."""
+        return f"{self.prefix}/transitions/{_index('worker', worker)}"
+
+    @property
+    def transitions_all(self) -> str:
+        """Every worker's transitions (one `*` chunk)."""
+        return f"{self.prefix}/transitions/*"
+
+    def transitions_worker(self, key: str) -> int | None:
+        """The worker id in a transitions key of this run, or None when `key` is not one."""
+        head, _, tail = key.rpartition("/")
+        if head != f"{self.prefix}/transitions" or not tail.isdigit() or not tail.isascii():
+            return None
+        return int(tail)
+
+    @property
+    def sample(self) -> str:
+        """The replay service's sample queryable."""
+        return f"{self.prefix}/replay/sample"
+
+    @property
+    def priorities(self) -> str:
+        """Where the learner publishes new priorities."""
+        return f"{self.prefix}/replay/priorities"
+
+    def params(self, net: str) -> str:
+        """Where the learner broadcasts the versioned parameters of `net` ("qnet" or "vae")."""
+        if net not in NETS:
+            raise ValueError(f"net {net!r}: expected one of {NETS}")
+        return f"{self.prefix}/params/{net}"
+
+    def vae_examples(self, worker: int) -> str:
+        """Where worker `worker` publishes VAE training examples."""
+        return f"{self.prefix}/vae/examples/{_index('worker', worker)}"
+
+    def alive(self, role: str, ident: int | str) -> str:
+        """Liveliness token of one role instance, e.g. alive("worker", 2)."""
+        ident = str(_index("ident", ident)) if isinstance(ident, int) else _chunk("ident", ident)
+        return f"{self.prefix}/alive/{_chunk('role', role)}/{ident}"

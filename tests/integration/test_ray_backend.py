@@ -1,0 +1,132 @@
+"""backend ray on a real embedded 2-CPU Ray over real Zenoh: same results as local, a whole smoke run, clean shutdown."""
+
+from __future__ import annotations
+
+import json
+import socket
+import time
+from pathlib import Path
+
+import pytest
+
+from distpatrol.config.load import dump_config, load_config
+from distpatrol.config.schema import ExperimentConfig
+from distpatrol.launch.distributed import train_distributed
+from distpatrol.launch.roles import env_facts, make_env_actor, make_keys, make_learner_actor, make_replay_service
+from distpatrol.transport.endpoints import free_tcp_endpoint
+from distpatrol.transport.loopback import LoopbackBus, LoopbackTransport
+from distpatrol.transport.zenoh import ZenohTransport
+
+ray = pytest.importorskip("ray")
+pytestmark = [pytest.mark.ray, pytest.mark.zenoh, pytest.mark.slow]
+
+STEPS = 6
+
+
+def smoke(*overrides: str) -> ExperimentConfig:
+    return load_config(ExperimentConfig, "configs/smoke.yaml", ["backend=ray", "replay.min_size=16", "learner.batch_size=16", *overrides])
+
+
+@pytest.fixture(scope="module")
+def embedded_ray(tmp_path_factory):
+    from distpatrol.launch.ray_backend import start_ray, stop_ray
+
+    before = _ray_processes()
+    started = start_ray(smoke(), tmp_path_factory.mktemp("ray"))
+    yield
+    stop_ray(started)
+    deadline = time.monotonic() + 15
+    while _ray_processes() - before and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not _ray_processes() - before, "Ray processes outlived ray.shutdown()"
+
+
+def _ray_processes() -> set[int]:
+    """PIDs of Ray's own processes (gcs_server, raylet, ray:: workers) on this machine."""
+    found = set()
+    for proc in Path("/proc").iterdir():
+        if proc.name.isdigit():
+            try:
+                cmd = (proc / "cmdline").read_bytes().replace(b"\0", b" ")
+            except OSError:
+                continue
+            if b"gcs_server" in cmd or b"raylet" in cmd or cmd.startswith(b"ray::"):
+                found.add(int(proc.name))
+    return found
+
+
+def _host(role: str, cfg: ExperimentConfig, connect: list[str]):
+    from distpatrol.launch.ray_backend import RoleHost
+
+    return ray.remote(RoleHost).options(num_cpus=0.01).remote(role, dump_config(cfg), 0, [], connect)
+
+
+def _call(handle, method: str, *args):
+    return json.loads(ray.get(handle.call.remote(method, json.dumps(args)), timeout=120))
+
+
+def test_a_worker_and_a_learner_on_ray_match_their_local_twins(embedded_ray):
+    cfg = smoke("metrics.enabled=false")
+    keys = make_keys(cfg)
+    # local: the roles over the loopback transport
+    bus = LoopbackBus()
+    local_sent: list[bytes] = []
+    LoopbackTransport(bus).subscribe(keys.transitions(0), lambda key, payload: local_sent.append(payload))
+    facts = env_facts(cfg)
+    service = make_replay_service(cfg, LoopbackTransport(bus), block_inserts=False, facts=facts)
+    actor = make_env_actor(cfg, 0, LoopbackTransport(bus), facts=facts)
+    actor.start()
+    for _ in range(STEPS):
+        actor.step()
+    request = service.codec.encode_sample_request(cfg.learner.batch_size, 0.4, 1)
+    batch = service.serve_sample(request)
+    assert service.codec.decode_sample(batch)[1] is not None
+    fixed = LoopbackBus()
+    LoopbackTransport(fixed).queryable(keys.sample, lambda payload: batch)
+    local_learner = make_learner_actor(cfg, LoopbackTransport(fixed), prefetch=0, facts=facts)
+    before = local_learner.weights_digest()
+    assert local_learner.update() is not None
+    # ray: the same roles in Ray actors, talking to this process over Zenoh
+    endpoint = free_tcp_endpoint()
+    here = ZenohTransport(listen=[endpoint])
+    try:
+        remote_sent: list[bytes] = []
+        here.subscribe(keys.transitions(0), lambda key, payload: remote_sent.append(payload))
+        here.queryable(keys.sample, lambda payload: batch)
+        worker, learner = _host("worker", cfg, [endpoint]), _host("learner", cfg, [endpoint])
+        assert _call(worker, "connect") is True
+        _call(worker, "start")
+        for _ in range(STEPS):
+            _call(worker, "step")
+        deadline = time.monotonic() + 10
+        while len(remote_sent) < len(local_sent) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert remote_sent == local_sent, "the Ray worker published other transitions than its local twin"
+        assert _call(learner, "weights_digest") == before
+        assert _call(learner, "update") is not None
+        assert _call(learner, "weights_digest") == local_learner.weights_digest()
+        for handle in (worker, learner):
+            ray.get(handle.close.remote(), timeout=60)
+            ray.kill(handle)
+    finally:
+        here.close()
+
+
+def test_a_smoke_run_trains_and_every_message_is_accounted_for(embedded_ray, tmp_path):
+    cfg = smoke("train.workers=2", "train.episodes=8", "train.eval_every=1000", "train.checkpoint_every=4")
+    record = train_distributed(cfg, tmp_path)
+    assert (record.final_checkpoint / "policy.safetensors").is_file()
+    assert len(record.episodes) >= cfg.train.episodes
+    roles = json.loads((tmp_path / "train_log.json").read_text())["roles"]
+    sent = sum(w["messages_sent"] for w in roles["workers"])
+    replay = roles["replay"]
+    assert sent > 0 and replay["messages"] + sum(replay["dropped"].values()) == sent
+    assert replay["gaps"] == 0 and replay["dropped"] == {}
+    assert roles["learner"]["updates"] > 0 and roles["learner"]["weights_published"] >= 1
+    assert all(w["weights_applied"] >= 1 for w in roles["workers"])
+    targets = json.loads((tmp_path / "prometheus_targets.json").read_text())
+    assert sorted(t["labels"]["role"] for t in targets) == ["driver", "learner", "replay", "worker", "worker"]
+    for target in targets:  # every metrics port is closed again
+        host, port = target["targets"][0].split(":")
+        with pytest.raises(ConnectionRefusedError):
+            socket.create_connection((host, int(port)), timeout=2)

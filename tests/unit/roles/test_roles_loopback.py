@@ -1,0 +1,114 @@
+"""The three roles over the loopback transport: strict ingest, duplicates, samples, priorities, weights."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from distpatrol.config.load import load_config
+from distpatrol.config.schema import ExperimentConfig
+from distpatrol.launch.roles import env_facts, make_codec, make_env_actor, make_keys, make_learner_actor, make_replay_service
+from distpatrol.transport.loopback import LoopbackBus, LoopbackTransport
+
+
+@pytest.fixture
+def cfg():
+    return load_config(ExperimentConfig, "configs/smoke.yaml", ["replay.min_size=32", "learner.batch_size=16"])
+
+
+@pytest.fixture
+def bus():
+    return LoopbackBus()
+
+
+def _roles(cfg, bus, workers=1):
+    facts = env_facts(cfg)
+    service = make_replay_service(cfg, LoopbackTransport(bus), block_inserts=False, facts=facts)
+    learner = make_learner_actor(cfg, LoopbackTransport(bus), prefetch=0, facts=facts)
+    actors = [make_env_actor(cfg, w, LoopbackTransport(bus), facts=facts) for w in range(workers)]
+    return service, learner, actors
+
+
+def test_transitions_flow_and_counters_agree(cfg, bus):
+    service, learner, (actor,) = _roles(cfg, bus)
+    actor.start()
+    for _ in range(30):
+        actor.step()
+    stats = service.stats()
+    assert stats["messages"] == actor.messages_sent
+    assert stats["gaps"] == 0 and stats["dropped"] == {}
+    assert stats["ingested"] == stats["size"] > 0
+
+
+def test_bad_messages_are_dropped_by_reason_and_valid_ones_keep_flowing(cfg, bus):
+    service, _, (actor,) = _roles(cfg, bus)
+    keys = make_keys(cfg)
+    evil = LoopbackTransport(bus).publisher(keys.transitions(9))
+    actor.start()
+    for i in range(10):
+        actor.step()
+        evil.put(b"\x00garbage" * i)
+    good = make_codec(cfg, env_facts(cfg)).encode_step_batch(actor.worker._first_batch(np.arange(1)))
+    evil.put(good[: len(good) // 2])
+    evil.put(b"\x81" * (int(cfg.transport.max_message_mb * 2**20) + 1))
+    stats = service.stats()
+    assert stats["messages"] == actor.messages_sent
+    assert sum(stats["dropped"].values()) == 12
+    assert {"oversized"} <= set(stats["dropped"])
+
+
+def test_a_replayed_message_counts_as_a_duplicate(cfg, bus):
+    service, _, (actor,) = _roles(cfg, bus)
+    sent = []
+    LoopbackTransport(bus).subscribe(make_keys(cfg).transitions(0), lambda key, payload: sent.append(payload))
+    actor.start()
+    actor.step()
+    actor.step()
+    LoopbackTransport(bus).publisher(make_keys(cfg).transitions(0)).put(sent[1])
+    assert service.stats()["dropped"] == {"duplicate": 1}
+    assert service.buffer.gaps == 0
+
+
+def test_learner_trains_on_served_samples_and_workers_take_only_newer_weights(cfg, bus):
+    service, learner, (actor,) = _roles(cfg, bus)
+    learner.publish_weights()
+    actor.start()
+    assert actor.worker.version == 1
+    assert learner.update() is None  # below min_size: "not yet"
+    assert service.not_ready == 1
+    while len(service.buffer) < cfg.replay.min_size:
+        actor.step()
+    for _ in range(cfg.train.weights_every):
+        assert learner.update() is not None
+    assert service.priority_updates == cfg.train.weights_every
+    actor.step()
+    assert actor.worker.version == 2 and actor.weights_applied == 2
+    old = learner.codec.encode_weights(learner.learner.get_weights(), "qnet")  # version 3, not published
+    learner.publish_weights()  # version 4
+    LoopbackTransport(bus).publisher(make_keys(cfg).params("qnet")).put(old)
+    actor.step()
+    assert actor.worker.version == 4
+    assert np.isfinite(learner.stats()["policy_lag"])
+
+
+def test_blocked_ingest_waits_for_samples_and_is_released_by_stop(cfg, bus):
+    cfg = load_config(ExperimentConfig, "configs/smoke.yaml", ["replay.samples_per_insert=1.0", "replay.error_buffer=64", "replay.min_size=16"])
+    facts = env_facts(cfg)
+    service = make_replay_service(cfg, LoopbackTransport(bus), block_inserts=True, facts=facts)
+    actor = make_env_actor(cfg, 0, LoopbackTransport(bus), facts=facts)
+    worker = threading.Thread(target=actor.run, daemon=True)
+    worker.start()
+    deadline, held = time.monotonic() + 20, -1
+    while time.monotonic() < deadline and service.stats()["ingested"] != held:
+        held = service.stats()["ingested"]
+        time.sleep(0.5)
+    # nothing is sampled: inserts stop once they lead the samples by the error buffer
+    assert cfg.replay.min_size <= held <= cfg.replay.min_size + cfg.replay.error_buffer + cfg.env.batch * cfg.env.n_agents
+    assert worker.is_alive(), "the worker should be held back, not finished"
+    actor.stop()
+    service.stop()
+    worker.join(timeout=10)
+    assert not worker.is_alive()

@@ -1,0 +1,22 @@
+"""`bench transport` runs end to end on a tiny set-up and reports every figure."""
+
+from __future__ import annotations
+
+import pytest
+
+from distpatrol.bench.transport import bench_transport
+
+pytestmark = pytest.mark.zenoh
+
+
+def test_bench_transport_reports_rates_of_both_phases():
+    result = bench_transport(seconds=0.5, lakes=2)
+    assert set(result) >= {
+        "bench", "transitions_per_s", "messages_per_s", "bytes_per_message", "raw_transitions_per_s",
+        "raw_messages_per_s", "ratio_vs_raw", "dropped", "gaps", "shared_memory", "seconds", "lakes", "n_agents",
+        "map_shape",
+    }
+    assert result["bench"] == "transport" and result["map_shape"] == [57, 60]
+    assert result["messages"] > 1 and result["raw_messages"] > 1
+    assert result["transitions"] > 0 and result["transitions_per_s"] > 0 and result["raw_messages_per_s"] > 0
+    assert result["dropped"] == {} and result["gaps"] == 0

@@ -1,0 +1,345 @@
+"""The msgpack codec: bit-exact round trips, one rejection per reason, and fuzzing that only DecodeError escapes."""
+
+from __future__ import annotations
+
+import dataclasses
+import doctest
+import hashlib
+
+import msgpack
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from distpatrol.transport import codec as codec_module
+from distpatrol.transport.codec import REASONS, SCHEMA_VERSION, Codec, DecodeError, DropCounts, Limits
+from distpatrol.types import Sample, SampleInfo, StepBatch, StepState, WeightsMsg
+
+N, H, W, T = 3, 9, 11, 4
+LIMITS = Limits(n_agents=N, height=H, width=W, trail_length=T, max_lakes=8, max_sample=32, max_message_bytes=1 << 16)
+CODEC = Codec(LIMITS)
+
+
+def random_state(rng: np.random.Generator, rows: int) -> StepState:
+    trail = np.stack([rng.integers(0, H, (rows, N, T)), rng.integers(0, W, (rows, N, T))], axis=-1).astype(np.int16)
+    trail[:, :, :2] = -1  # no waypoint yet
+    return StepState(
+        idleness=rng.integers(0, 256, (rows, H, W), dtype=np.uint8),
+        estimate=rng.integers(0, 256, (rows, H, W), dtype=np.uint8),
+        positions=np.stack([rng.integers(0, H, (rows, N)), rng.integers(0, W, (rows, N))], axis=-1).astype(np.int16),
+        active=rng.random((rows, N)) < 0.7,
+        trail=trail,
+    )
+
+
+def random_batch(seed: int = 0, rows: int = 5) -> StepBatch:
+    rng = np.random.default_rng(seed)
+    return StepBatch(
+        worker=3, seq=17, version=2**40, lakes=rng.permutation(LIMITS.max_lakes)[:rows],
+        first=rng.random(rows) < 0.3, state=random_state(rng, rows),
+        actions=rng.integers(-1, 8, (rows, N)).astype(np.int8), rewards=rng.standard_normal((rows, N), dtype=np.float32),
+        terminated=rng.random((rows, N)) < 0.2, valid=rng.random((rows, N)) < 0.8,
+    )
+
+
+def random_sample(seed: int = 0, rows: int = 6) -> Sample:
+    rng = np.random.default_rng(seed)
+    return Sample(
+        info=SampleInfo(
+            index=rng.integers(0, 1000, rows), generation=rng.integers(0, 50, rows),
+            weight=rng.random(rows, dtype=np.float32),
+        ),
+        state=random_state(rng, rows), next_state=random_state(rng, rows), agent=rng.integers(0, N, rows),
+        action=rng.integers(0, 8, rows), reward=rng.standard_normal(rows, dtype=np.float32),
+        discount=rng.random(rows, dtype=np.float32), version=rng.integers(0, 9, rows),
+    )
+
+
+def assert_same(a, b) -> None:
+    """Dataclasses of arrays equal field by field, with the same dtypes and bytes."""
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if dataclasses.is_dataclass(x):
+            assert_same(x, y)
+        elif isinstance(x, np.ndarray):
+            assert y.dtype == x.dtype and y.shape == x.shape and y.tobytes() == x.tobytes(), f.name
+        else:
+            assert x == y, f.name
+
+
+def reason(fn, data: bytes) -> str:
+    with pytest.raises(DecodeError) as info:
+        fn(data)
+    assert info.value.reason in REASONS
+    return info.value.reason
+
+
+def edit(data: bytes, change) -> bytes:
+    """The message with `change(msg)` applied to its unpacked map."""
+    msg = msgpack.unpackb(data)
+    change(msg)
+    return msgpack.packb(msg)
+
+
+# ---------------------------------------------------------------------------------------------- round trips
+def test_step_batch_round_trip_is_bit_exact_and_read_only():
+    batch = random_batch()
+    decoded = CODEC.decode_step_batch(CODEC.encode_step_batch(batch))
+    assert_same(batch, decoded)
+    assert not decoded.state.idleness.flags.writeable
+    with pytest.raises(ValueError):
+        decoded.rewards[0, 0] = 1.0
+
+
+def test_decoded_arrays_do_not_alias_the_input_buffer():
+    buffer = bytearray(CODEC.encode_step_batch(random_batch()))
+    decoded = CODEC.decode_step_batch(buffer)
+    before = decoded.state.idleness.copy()
+    buffer[:] = bytes(len(buffer))
+    assert np.array_equal(decoded.state.idleness, before)
+
+
+def test_encoder_converts_compatible_dtypes_and_refuses_values_that_do_not_fit():
+    batch = random_batch()
+    wide = dataclasses.replace(batch, lakes=batch.lakes.astype(np.int32), actions=batch.actions.astype(np.int64),
+                               rewards=batch.rewards.astype(np.float64))
+    assert_same(batch, CODEC.decode_step_batch(CODEC.encode_step_batch(wide)))
+    with pytest.raises(ValueError, match="actions"):
+        CODEC.encode_step_batch(dataclasses.replace(batch, actions=batch.actions.astype(np.int64) + 300))
+
+
+def test_sample_request_round_trip():
+    request = CODEC.decode_sample_request(CODEC.encode_sample_request(32, 0.4, request_id=9))
+    assert (request.batch_size, request.beta, request.request_id) == (32, 0.4, 9)
+
+
+def test_sample_round_trip_and_not_ready():
+    sample = random_sample()
+    request_id, decoded = CODEC.decode_sample(CODEC.encode_sample(sample, request_id=5))
+    assert request_id == 5
+    assert_same(sample, decoded)
+    assert CODEC.decode_sample(CODEC.encode_sample(None, request_id=6)) == (6, None)
+
+
+def test_priorities_round_trip():
+    rng = np.random.default_rng(1)
+    index, generation, priorities = rng.integers(0, 100, 7), rng.integers(0, 5, 7), rng.random(7)
+    decoded = CODEC.decode_priorities(CODEC.encode_priorities(index, generation, priorities))
+    assert decoded.index.tolist() == index.tolist() and decoded.generation.tolist() == generation.tolist()
+    assert decoded.priorities.tobytes() == priorities.tobytes()
+
+
+def test_weights_round_trip():
+    msg = WeightsMsg(version=12, blob=bytes(range(256)) * 10)
+    assert CODEC.decode_weights(CODEC.encode_weights(msg, "vae")) == ("vae", msg)
+
+
+def test_weights_may_exceed_the_message_limit_up_to_their_own():
+    blob = bytes(LIMITS.max_message_bytes + 10)
+    assert CODEC.decode_weights(CODEC.encode_weights(WeightsMsg(1, blob), "qnet"))[1].blob == blob
+    small = Codec(dataclasses.replace(LIMITS, max_weights_bytes=100))
+    assert reason(small.decode_weights, CODEC.encode_weights(WeightsMsg(1, bytes(101)), "qnet")) == "oversized"
+
+
+def test_docstrings():
+    assert doctest.testmod(codec_module).failed == 0
+
+
+# ---------------------------------------------------------------------------------------------- rejections
+def test_garbage_truncated_and_oversized_messages():
+    data = CODEC.encode_step_batch(random_batch())
+    assert reason(CODEC.decode_step_batch, b"\xc1garbage") == "malformed"
+    assert reason(CODEC.decode_step_batch, data[: len(data) // 2]) == "malformed"
+    assert reason(CODEC.decode_step_batch, data + b"\x00") == "malformed"
+    assert reason(CODEC.decode_step_batch, bytes(LIMITS.max_message_bytes + 1)) == "oversized"
+    assert reason(CODEC.decode_step_batch, msgpack.packb([1, 2, 3])) == "malformed"
+
+
+def test_version_kind_and_keys():
+    data = CODEC.encode_step_batch(random_batch())
+    assert reason(CODEC.decode_step_batch, edit(data, lambda m: m.update(v=SCHEMA_VERSION + 1))) == "version"
+    assert reason(CODEC.decode_step_batch, edit(data, lambda m: m.update(v=True))) == "version"
+    assert reason(CODEC.decode_step_batch, edit(data, lambda m: m.pop("v"))) == "version"
+    assert reason(CODEC.decode_sample, data) == "kind"
+    assert reason(CODEC.decode_step_batch, edit(data, lambda m: m.pop("rewards"))) == "keys"
+    assert reason(CODEC.decode_step_batch, edit(data, lambda m: m.update(extra=1))) == "keys"
+    assert reason(CODEC.decode_step_batch, edit(data, lambda m: m["state"].pop("trail"))) == "keys"
+    assert reason(CODEC.decode_step_batch, edit(data, lambda m: m["lakes"].update(x=0))) == "keys"
+
+
+@pytest.mark.parametrize(
+    ("change", "expected"),
+    [
+        (lambda m: m["rewards"].update(d="<f8"), "dtype"),
+        (lambda m: m["state"]["positions"].update(d="<i4"), "dtype"),
+        (lambda m: m["actions"].update(s=[5, N + 1]), "shape"),
+        (lambda m: m["lakes"].update(s=[4]), "shape"),
+        (lambda m: m["state"]["trail"].update(s=[5, N, T, 3]), "shape"),
+        (lambda m: m["state"]["idleness"].update(b=m["state"]["idleness"]["b"][:-1]), "shape"),
+        (lambda m: m["valid"].update(b=b"\x02" + m["valid"]["b"][1:]), "value"),
+        (lambda m: m.update(seq=-1), "value"),
+        (lambda m: m.update(worker=2**63), "value"),
+        (lambda m: m.update(version="1"), "value"),
+    ],
+)
+def test_step_batch_field_rejections(change, expected):
+    assert reason(CODEC.decode_step_batch, edit(CODEC.encode_step_batch(random_batch()), change)) == expected
+
+
+def _batch_with(**changes) -> bytes:
+    return CODEC.encode_step_batch(dataclasses.replace(random_batch(), **changes))
+
+
+def _state_with(**changes) -> StepState:
+    return dataclasses.replace(random_batch().state, **changes)
+
+
+def test_step_batch_value_rejections():
+    batch = random_batch()
+    rewards = batch.rewards.copy()
+    rewards[1, 2] = np.nan
+    assert reason(CODEC.decode_step_batch, _batch_with(rewards=rewards)) == "non_finite"
+    rewards[1, 2] = np.inf
+    assert reason(CODEC.decode_step_batch, _batch_with(rewards=rewards)) == "non_finite"
+    actions = batch.actions.copy()
+    actions[0, 0] = 8
+    assert reason(CODEC.decode_step_batch, _batch_with(actions=actions)) == "value"
+    lakes = batch.lakes.copy()
+    lakes[1] = lakes[0]
+    assert reason(CODEC.decode_step_batch, _batch_with(lakes=lakes)) == "value"
+    lakes[1] = LIMITS.max_lakes
+    assert reason(CODEC.decode_step_batch, _batch_with(lakes=lakes)) == "value"
+    for row, col in ((H, 0), (0, W), (-1, 0), (-1, -1)):
+        positions = batch.state.positions.copy()
+        positions[2, 1] = (row, col)
+        assert reason(CODEC.decode_step_batch, _batch_with(state=_state_with(positions=positions))) == "value"
+    for cell in ((-1, 3), (H, W)):
+        trail = batch.state.trail.copy()
+        trail[0, 0, 3] = cell
+        assert reason(CODEC.decode_step_batch, _batch_with(state=_state_with(trail=trail))) == "value"
+
+
+def test_step_batch_row_limits():
+    largest = random_batch(rows=LIMITS.max_lakes)
+    assert len(CODEC.decode_step_batch(CODEC.encode_step_batch(largest)).lakes) == LIMITS.max_lakes
+    data = CODEC.encode_step_batch(random_batch(rows=1))
+    assert reason(CODEC.decode_step_batch, edit(data, lambda m: m["state"]["idleness"].update(s=[0, H, W], b=b""))) == "shape"
+
+
+def test_sample_request_rejections():
+    data = CODEC.encode_sample_request(8, 0.5, 1)
+    assert reason(CODEC.decode_sample_request, CODEC.encode_sample_request(0, 0.5, 1)) == "value"
+    assert reason(CODEC.decode_sample_request, CODEC.encode_sample_request(LIMITS.max_sample + 1, 0.5, 1)) == "value"
+    assert reason(CODEC.decode_sample_request, CODEC.encode_sample_request(8, 1.5, 1)) == "value"
+    assert reason(CODEC.decode_sample_request, CODEC.encode_sample_request(8, float("nan"), 1)) == "value"
+    assert reason(CODEC.decode_sample_request, CODEC.encode_sample_request(8, 0.5, -1)) == "value"
+    assert reason(CODEC.decode_sample_request, edit(data, lambda m: m.update(beta=1))) == "value"
+
+
+def test_sample_rejections():
+    sample = random_sample()
+    agent = sample.agent.copy()
+    agent[0] = N
+    assert reason(CODEC.decode_sample, CODEC.encode_sample(dataclasses.replace(sample, agent=agent), 1)) == "value"
+    weight = sample.info.weight.copy()
+    weight[3] = np.nan
+    info = dataclasses.replace(sample.info, weight=weight)
+    assert reason(CODEC.decode_sample, CODEC.encode_sample(dataclasses.replace(sample, info=info), 1)) == "non_finite"
+    index = sample.info.index.copy()
+    index[0] = -1
+    info = dataclasses.replace(sample.info, index=index)
+    assert reason(CODEC.decode_sample, CODEC.encode_sample(dataclasses.replace(sample, info=info), 1)) == "value"
+    short = dataclasses.replace(sample, next_state=random_sample(rows=5).next_state)
+    assert reason(CODEC.decode_sample, CODEC.encode_sample(short, 1)) == "shape"
+    big = random_sample(rows=LIMITS.max_sample + 1)
+    assert reason(Codec(dataclasses.replace(LIMITS, max_message_bytes=1 << 20)).decode_sample,
+                  CODEC.encode_sample(big, 1)) == "shape"
+
+
+def test_priorities_rejections():
+    ok = np.arange(4)
+    assert reason(CODEC.decode_priorities, CODEC.encode_priorities(ok, ok, np.array([1.0, -0.5, 1.0, 1.0]))) == "value"
+    assert reason(CODEC.decode_priorities, CODEC.encode_priorities(ok, ok, np.array([1.0, np.inf, 1, 1]))) == "non_finite"
+    assert reason(CODEC.decode_priorities, CODEC.encode_priorities(ok, ok[:3], np.ones(4))) == "shape"
+    assert reason(CODEC.decode_priorities, CODEC.encode_priorities(ok[:0], ok[:0], np.ones(0))) == "shape"
+
+
+def test_weights_rejections():
+    data = CODEC.encode_weights(WeightsMsg(version=3, blob=b"abcdef"), "qnet")
+    assert reason(CODEC.decode_weights, edit(data, lambda m: m.update(blob=b"abcdeg"))) == "checksum"
+    assert reason(CODEC.decode_weights, edit(data, lambda m: m.update(sha256=hashlib.sha256(b"x").digest()[:31]))) == "malformed"
+    assert reason(CODEC.decode_weights, edit(data, lambda m: m.update(net="policy"))) == "value"
+    assert reason(CODEC.decode_weights, edit(data, lambda m: m.update(version=-3))) == "value"
+
+
+def test_limits_are_validated():
+    with pytest.raises(ValueError, match="n_agents"):
+        Limits(n_agents=0, height=H, width=W, trail_length=T)
+    with pytest.raises(ValueError, match="int16"):
+        Limits(n_agents=N, height=40_000, width=W, trail_length=T)
+
+
+def test_drop_counts():
+    drops = DropCounts()
+    for r in ("malformed", "malformed", "oversized"):
+        drops.add(r)
+    assert drops.counts == {"malformed": 2, "oversized": 1} and drops.total == 3
+
+
+# ---------------------------------------------------------------------------------------------- fuzzing
+DECODERS = (CODEC.decode_step_batch, CODEC.decode_sample_request, CODEC.decode_sample, CODEC.decode_priorities,
+            CODEC.decode_weights)
+VALID = (
+    CODEC.encode_step_batch(random_batch(rows=2)), CODEC.encode_sample_request(4, 0.3, 2),
+    CODEC.encode_sample(random_sample(rows=2), 3), CODEC.encode_priorities(np.arange(3), np.arange(3), np.ones(3)),
+    CODEC.encode_weights(WeightsMsg(1, b"w" * 40), "qnet"),
+)
+
+
+def _decode_or_reject(decoder, data: bytes) -> None:
+    try:
+        decoder(data)
+    except DecodeError as error:
+        assert error.reason in REASONS
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(data=st.binary(max_size=512), which=st.integers(0, len(DECODERS) - 1))
+def test_random_bytes_decode_or_raise_decode_error(data, which):
+    _decode_or_reject(DECODERS[which], data)
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    which=st.integers(0, len(VALID) - 1),
+    edits=st.lists(st.tuples(st.integers(0, 2**20), st.integers(0, 255), st.sampled_from(["set", "insert", "delete"])),
+                   min_size=1, max_size=6),
+    cut=st.one_of(st.none(), st.integers(0, 2**20)),
+)
+def test_mutated_messages_decode_or_raise_decode_error(which, edits, cut):
+    data = bytearray(VALID[which])
+    for position, value, op in edits:
+        i = position % (len(data) + 1)
+        if op == "insert":
+            data.insert(i, value)
+        elif i < len(data):
+            if op == "set":
+                data[i] = value
+            else:
+                del data[i]
+    if cut is not None:
+        data = data[: cut % (len(data) + 1)]
+    for decoder in DECODERS:
+        _decode_or_reject(decoder, bytes(data))
+
+
+@settings(max_examples=200, deadline=None)
+@given(value=st.recursive(
+    st.none() | st.booleans() | st.integers(-(2**63), 2**64 - 1) | st.floats() | st.text(max_size=8) | st.binary(max_size=16),
+    lambda children: st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=4), children, max_size=4),
+    max_leaves=12,
+), field=st.sampled_from(["lakes", "state", "seq", "rewards", "v", "k"]))
+def test_well_formed_msgpack_with_wrong_values_raises_decode_error(value, field):
+    data = edit(VALID[0], lambda m: m.update({field: value}))
+    _decode_or_reject(CODEC.decode_step_batch, data)
