@@ -2,43 +2,20 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+import operator
 
 import numpy as np
 
 from distpatrol.config.schema import ReplayConfig
+from distpatrol.replay import kernels
 from distpatrol.replay.rate_limiter import RateLimiter
 from distpatrol.replay.samplers import PrioritizedSampler, Sampler, UniformSampler
 from distpatrol.replay.storage import Storage
 from distpatrol.replay.writers import RoundRobinWriter
 from distpatrol.types import Sample, SampleInfo, StepBatch
 
-
-@dataclass(frozen=True)
-class Completed:
-    """Agent-transitions whose n-step return is complete, with the state references they need."""
-
-    state: np.ndarray
-    state_generation: np.ndarray
-    next_state: np.ndarray
-    next_generation: np.ndarray
-    agent: np.ndarray
-    action: np.ndarray
-    reward: np.ndarray
-    discount: np.ndarray
-    version: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.state)
-
-    def select(self, keep: np.ndarray) -> Completed:
-        """The transitions where `keep` (a mask or index)."""
-        return Completed(*(getattr(self, f.name)[keep] for f in fields(self)))
-
-    @staticmethod
-    def concat(parts: list[Completed]) -> Completed:
-        """All the transitions of `parts`, in order."""
-        return Completed(*(np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(Completed)))
+#: The streams of a worker not seen yet.
+_NO_STREAMS = np.zeros(0, dtype=np.int64)
 
 
 class NStepStreams:
@@ -49,10 +26,11 @@ class NStepStreams:
     the agent terminates; and, bootstrapping from the stream's last state with gamma^k, when the
     agent has no transition in a batch (it stopped, e.g. truncated), when the stream starts a new
     episode, or when the stream breaks (a sequence gap or a restarted worker). With n = 1 nothing
-    is ever pending.
+    is ever pending. `kernels.add_batch` does this bookkeeping on `arrays`.
     """
 
     _GROWN = ("last_slot", "last_generation", "steps", "k", "slot", "generation", "action", "version", "reward")
+    _get_grown = operator.attrgetter(*_GROWN)
 
     def __init__(self, n_agents: int, n_step: int, gamma: float):
         self.n_agents, self.n_step, self.gamma = n_agents, n_step, float(gamma)
@@ -74,6 +52,8 @@ class NStepStreams:
         self.action = np.zeros(shape, dtype=np.int8)
         self.version = np.zeros(shape, dtype=np.int64)
         self.reward = np.zeros(shape, dtype=np.float64)
+        self.powers = self.gamma ** np.arange(n_step + 1)
+        """gamma ** k for k = 0..n, computed by numpy once (the kernel looks them up)."""
 
     def ids(self, worker: int, lakes: np.ndarray) -> np.ndarray:
         """Stream ids of `lakes` of `worker`, creating the unseen ones."""
@@ -102,97 +82,15 @@ class NStepStreams:
             self.last_slot[self.count :] = -1
         self.count = count
 
+    @property
+    def arrays(self) -> tuple:
+        """The `_GROWN` arrays, in order, as `kernels.add_batch` takes them."""
+        return NStepStreams._get_grown(self)
+
     def worker_streams(self, worker: int) -> np.ndarray:
         """Stream ids of every lake seen from `worker`."""
         table = self.lake_streams.get(worker, np.zeros(0, dtype=np.int64))
         return table[table >= 0]
-
-    def flush(self, streams: np.ndarray, agents: np.ndarray, out: list[Completed]) -> None:
-        """Complete, into `out`, the pending transitions of `agents` ((len(streams), N) mask) from the last states."""
-        if not self.pending:
-            return
-        i, a, j = np.nonzero((self.k[streams] > 0) & agents[..., None])
-        if len(i):
-            s = streams[i]
-            discount = self.gamma ** self.k[s, a, j]
-            out.append(self._complete(s, a, j, self.last_slot[s], self.last_generation[s], discount))
-
-    def advance(
-        self, streams: np.ndarray, slots: np.ndarray, generations: np.ndarray, batch: StepBatch,
-        rows: np.ndarray, valid: np.ndarray, out: list[Completed],
-    ) -> None:
-        """Take the transitions of batch rows `rows` (streams `streams`, new states in `slots`) into `out` or pending.
-
-        Args:
-            streams: (R,) stream ids with a previous state.
-            slots, generations: (R,) where the rows' new states were stored.
-            batch: the StepBatch.
-            rows: (R,) rows of the batch.
-            valid: (R, N) the agent transitions that exist.
-            out: receives the transitions this step completes (k = n, or the agent terminated).
-        """
-        r, a = np.nonzero(valid)
-        s, row = streams[r], rows[r]
-        reward = batch.rewards[row, a].astype(np.float64)
-        terminated = batch.terminated[row, a]
-        if self.pending:
-            self._collect(s, a, reward, terminated, slots[r], generations[r], out)
-        now = terminated | (self.n_step == 1)
-        if now.any():
-            out.append(
-                Completed(
-                    state=self.last_slot[s[now]], state_generation=self.last_generation[s[now]],
-                    next_state=slots[r[now]], next_generation=generations[r[now]], agent=a[now].astype(np.uint8),
-                    action=batch.actions[row[now], a[now]], reward=reward[now].astype(np.float32),
-                    discount=np.where(terminated[now], 0.0, self.gamma).astype(np.float32),
-                    version=np.full(int(now.sum()), batch.version, dtype=np.int64),
-                )
-            )
-        later = ~now
-        if later.any():
-            s, a, row = s[later], a[later], row[later]
-            j = self.steps[s] % self.n_step
-            self.k[s, a, j] = 1
-            self.reward[s, a, j] = reward[later]
-            self.slot[s, a, j] = self.last_slot[s]
-            self.generation[s, a, j] = self.last_generation[s]
-            self.action[s, a, j] = batch.actions[row, a]
-            self.version[s, a, j] = batch.version
-            self.pending += len(s)
-        self.steps[streams] += 1
-        self.restart(streams, slots, generations)
-
-    def _collect(self, s, a, reward, terminated, next_slot, next_generation, out: list[Completed]) -> None:
-        """Add this step's reward to the older pending entries of agents (s, a); complete those that are done."""
-        k = self.k[s, a]
-        held = k > 0
-        self.reward[s, a] += np.where(held, self.gamma**k * reward[:, None], 0.0)
-        k += held
-        self.k[s, a] = k
-        e, j = np.nonzero(held & ((k == self.n_step) | terminated[:, None]))
-        if len(e):
-            discount = np.where(terminated[e], 0.0, self.gamma ** k[e, j])
-            out.append(self._complete(s[e], a[e], j, next_slot[e], next_generation[e], discount))
-
-    def restart(self, streams: np.ndarray, slots: np.ndarray, generations: np.ndarray) -> None:
-        """Make new states the last states of `streams`."""
-        self.last_slot[streams] = slots
-        self.last_generation[streams] = generations
-
-    def forget(self, streams: np.ndarray) -> None:
-        """Drop the last states of `streams`, so their next transitions are not linked to them."""
-        self.last_slot[streams] = -1
-
-    def _complete(self, s, a, j, next_slot, next_generation, discount) -> Completed:
-        """Empty the pending entries (s, a, j) and return them as transitions ending at `next_slot`."""
-        self.k[s, a, j] = 0
-        self.pending -= len(s)
-        return Completed(
-            state=self.slot[s, a, j], state_generation=self.generation[s, a, j],
-            next_state=next_slot, next_generation=next_generation, agent=a.astype(np.uint8),
-            action=self.action[s, a, j], reward=self.reward[s, a, j].astype(np.float32),
-            discount=np.asarray(discount, dtype=np.float32), version=self.version[s, a, j],
-        )
 
 
 class ReplayBuffer:
@@ -245,6 +143,8 @@ class ReplayBuffer:
         self.sampled = 0
         self.evicted = 0
         """Transitions dropped: overwritten while live, or orphaned by a recycled state."""
+        for writeable in (True, False):  # load (or compile) add's kernel now, not in the first add
+            self._store(-1, _no_lakes(n_agents, writeable), _NO_STREAMS)
 
     def __len__(self) -> int:
         """Live transitions held."""
@@ -259,64 +159,46 @@ class ReplayBuffer:
         Returns:
             Agent-transitions inserted.
         """
-        streams = self.streams
-        ids = streams.ids(batch.worker, batch.lakes)
-        done = self._check_seq(batch.worker, batch.seq)
-        linked = ~np.asarray(batch.first, dtype=bool) & (streams.last_slot[ids] >= 0)
-        valid = np.asarray(batch.valid, dtype=bool) & linked[:, None]
-        streams.flush(ids, ~valid, done)
-        moved = valid.any(axis=1)
-        # a finished lake waiting for its reset (no transition in, no active agent) adds nothing to store
-        rows = np.flatnonzero(~linked | moved | batch.state.active.any(axis=1))
-        slots, generations, orphans = self.storage.write_states(batch.state, rows)
-        self._drop(orphans)
-        go = moved[rows]
-        if not go.all():
-            fresh = ~go
-            streams.restart(ids[rows[fresh]], slots[fresh], generations[fresh])
-        if go.any():
-            streams.advance(ids[rows[go]], slots[go], generations[go], batch, rows[go], valid[rows[go]], done)
-        return self._insert(done[0] if len(done) == 1 else Completed.concat(done)) if done else 0
+        broken = self._check_seq(batch.worker, batch.seq)
+        arrays = _batch_arrays(batch)
+        result = self._store(batch.worker, arrays, broken)
+        if result[0] == kernels.UNSEEN_LAKE:
+            self.streams.ids(batch.worker, batch.lakes)
+            result = self._store(batch.worker, arrays, broken)
+        status, self.streams.pending, rows, orphans, slots, overflow, evicted = result
+        storage, ring = self.storage, self.storage.state_writer
+        if status == kernels.TOO_MANY_STATES:
+            raise ValueError(f"{len(rows)} states in one batch exceed the state ring of {storage.states}")
+        start, ring.cursor = ring.cursor % storage.states, ring.cursor + len(rows)  # the kernel claimed them
+        self.writer.cursor += len(slots)
+        storage.size += len(slots) - evicted - len(orphans)
+        if len(orphans):  # live transitions that started at a recycled state: never sampled again
+            self.sampler.remove(orphans)
+        if len(slots):
+            self.sampler.add(slots)
+        self.limiter.insert(len(slots) + overflow)
+        self.inserted += len(slots) + overflow
+        self.evicted += len(orphans) + overflow + evicted
+        storage.write_states(batch.state, rows, start)
+        return len(slots)
 
-    def _check_seq(self, worker: int, seq: int) -> list[Completed]:
-        """Count missing sequence numbers; a gap or a restarted worker breaks its streams (flushed, unlinked)."""
+    def _check_seq(self, worker: int, seq: int) -> np.ndarray:
+        """Count missing sequence numbers; a gap or a restarted worker breaks its streams (returned, else none)."""
         expected = self.next_seq.get(worker, 0)
         self.next_seq[worker] = seq + 1
-        done: list[Completed] = []
         if seq != expected:
             self.gaps += max(0, seq - expected)
-            streams = self.streams.worker_streams(worker)
-            self.streams.flush(streams, np.ones((len(streams), self.streams.n_agents), dtype=bool), done)
-            self.streams.forget(streams)
-        return done
+            return self.streams.worker_streams(worker)
+        return _NO_STREAMS
 
-    def _insert(self, done: Completed) -> int:
-        """Write the completed transitions whose states are still stored, oldest first."""
-        storage = self.storage
-        alive = storage.states_alive(done.state, done.state_generation)
-        alive &= storage.states_alive(done.next_state, done.next_generation)
-        if not alive.all():
-            done = done.select(alive)
-        overflow = max(0, len(done) - self.capacity)
-        if overflow:
-            done = done.select(slice(overflow, None))
-        slots = self.writer.claim(len(done))
-        self.evicted += overflow + storage.write_transitions(
-            slots, state=done.state, next_state=done.next_state, agent=done.agent, action=done.action,
-            reward=done.reward, discount=done.discount, version=done.version,
+    def _store(self, worker: int, batch: tuple, broken: np.ndarray) -> tuple:
+        """Run `kernels.add_batch` on `_batch_arrays` of a batch from `worker` and on the buffer's arrays."""
+        streams, storage = self.streams, self.storage
+        return kernels.add_batch(
+            batch, streams.lake_streams.get(worker, _NO_STREAMS), broken, streams.arrays, streams.pending,
+            streams.powers, storage.state_writer.generation, storage.state_writer.cursor, storage.outgoing,
+            storage.transitions, storage.live, self.writer.generation, self.writer.cursor,
         )
-        self.sampler.add(slots)
-        self.limiter.insert(len(done) + overflow)
-        self.inserted += len(done) + overflow
-        return len(done)
-
-    def _drop(self, slots: np.ndarray) -> None:
-        """Invalidate live transitions `slots`: never sampled again, and stale for priority updates."""
-        if len(slots):
-            self.storage.invalidate(slots)
-            self.writer.invalidate(slots)
-            self.sampler.remove(slots)
-            self.evicted += len(slots)
 
     def can_insert(self, n: int) -> bool:
         """Whether the rate limiter lets `n` more transitions in now."""
@@ -384,3 +266,25 @@ class ReplayBuffer:
             "evicted": self.evicted,
             "bytes": self.nbytes,
         }
+
+
+def _batch_arrays(batch: StepBatch) -> tuple:
+    """The fields of `batch` that `kernels.add_batch` reads, in its order."""
+    return (
+        np.asarray(batch.lakes, dtype=np.int64), np.asarray(batch.first, dtype=bool),
+        np.asarray(batch.valid, dtype=bool), batch.state.active, batch.rewards, batch.terminated, batch.actions,
+        batch.version,
+    )
+
+
+def _no_lakes(n_agents: int, writeable: bool) -> tuple:
+    """`_batch_arrays` of a batch of no lakes, on which the add kernel changes nothing.
+
+    The arrays have StepBatch's dtypes, writeable (batches built in process) or not (decoded from the wire).
+    """
+    flags = np.zeros((0, n_agents), dtype=bool)
+    lakes, first = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=bool)
+    arrays = (lakes, first, flags, flags, flags.astype(np.float32), flags, flags.astype(np.int8))
+    for array in arrays:
+        array.flags.writeable = writeable
+    return (*arrays, 0)

@@ -89,6 +89,7 @@ class Storage:
         """Picks state slots; its generations tell whether a (slot, generation) reference still holds."""
         self.state_records = np.zeros(self.states, dtype=state_dtype(n_agents, height, width, trail_length))
         """One contiguous record per state, so a sampled state is one memory block."""
+        self._state_fields = tuple((name, self.state_records[name]) for name in _STATE_FIELDS)
         self.outgoing = np.full((self.states, n_agents), -1, dtype=np.int32)
         """Slot of the transition that starts at each state for each agent (-1: none)."""
         self.transitions = np.zeros(capacity, dtype=TRANSITION)
@@ -97,37 +98,17 @@ class Storage:
         """Live transitions."""
 
     # ------------------------------------------------------------------ states
-    def write_states(self, state: StepState, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Store the states of batch rows `rows` in the next ring slots, recycling the oldest.
+    def write_states(self, state: StepState, rows: np.ndarray, start: int) -> None:
+        """Copy the states of batch rows `rows` (ascending) into the ring slots from `start` on.
 
-        Returns:
-            (slots, generations, orphans): the slots and generations of the stored states, and the
-            live transition slots that started at a recycled state (the caller invalidates them).
+        The slots are claimed, and their old transitions invalidated, by `kernels.add_batch`.
         """
-        if len(rows) > self.states:
-            raise ValueError(f"{len(rows)} states in one batch exceed the state ring of {self.states}")
-        slots = self.state_writer.claim(len(rows))
-        orphans = self._orphans(slots)
-        self.outgoing[slots] = -1
-        every = len(rows) == len(state.active)
-        for name in _STATE_FIELDS:
+        n = len(rows)
+        slots = slice(start, start + n) if start + n <= self.states else (start + np.arange(n)) % self.states
+        every = n == len(state.active)
+        for name, field in self._state_fields:
             values = getattr(state, name)
-            self.state_records[name][slots] = values if every else values[rows]
-        return slots, self.state_writer.generation[slots], orphans
-
-    def _orphans(self, slots: np.ndarray) -> np.ndarray:
-        """Live transitions that start at state `slots` (about to be overwritten).
-
-        An outgoing entry goes stale when its transition slot is rewritten; the start-slot check
-        drops those, so each live transition is found once.
-        """
-        t = self.outgoing[slots]
-        found = (t >= 0) & self.live[t] & (self.transitions["ends"][t, 0] == slots[:, None])
-        return t[found].astype(np.int64)
-
-    def states_alive(self, slots: np.ndarray, generations: np.ndarray) -> np.ndarray:
-        """Which (state slot, generation) references still name the stored state."""
-        return self.state_writer.is_current(slots, generations)
+            field[slots] = values if every else values[rows]
 
     def gather_states(self, slots: np.ndarray) -> StepState:
         """The states in `slots`, stacked along a new first axis (field views of one gathered block)."""
@@ -135,37 +116,11 @@ class Storage:
         return StepState(*(records[name] for name in _STATE_FIELDS))
 
     # ------------------------------------------------------------------ transitions
-    def write_transitions(
-        self, slots: np.ndarray, *, state: np.ndarray, next_state: np.ndarray, agent: np.ndarray,
-        action: np.ndarray, reward: np.ndarray, discount: np.ndarray, version: np.ndarray,
-    ) -> int:
-        """Write transition records into unique `slots`.
-
-        Returns:
-            How many of the slots held a live transition (now evicted).
-        """
-        evicted = int(np.count_nonzero(self.live[slots]))
-        records = self.transitions
-        records["ends"][slots, 0] = state
-        records["ends"][slots, 1] = next_state
-        for name, values in (("agent", agent), ("action", action), ("reward", reward), ("discount", discount),
-                             ("version", version)):
-            records[name][slots] = values
-        self.live[slots] = True
-        self.size += len(slots) - evicted
-        self.outgoing[state, agent] = slots
-        return evicted
-
     def read(self, index: np.ndarray) -> tuple[np.ndarray, StepState, StepState]:
         """The transition records at `index` with their start and next states (one gather each)."""
         records = np.take(self.transitions, index)
         both = self.gather_states(records["ends"].T.ravel())  # all starts, then all next states
         return records, both.select(slice(0, len(index))), both.select(slice(len(index), None))
-
-    def invalidate(self, slots: np.ndarray) -> None:
-        """Drop the live transitions in unique `slots`."""
-        self.size -= int(np.count_nonzero(self.live[slots]))
-        self.live[slots] = False
 
     @property
     def nbytes(self) -> int:

@@ -99,11 +99,15 @@ class SumTree:
 
 @numba.njit(cache=True, nogil=True)
 def _update(flat, sums, mins, block, index, values):  # pragma: no cover - compiled
-    """Write the leaves, then rescan every touched block for its sum and smallest positive leaf."""
+    """Write the leaves, then rescan each touched block (once per run of indices in it) for its sum and smallest positive leaf."""
     for i in range(len(index)):
         flat[index[i]] = values[i]
+    last = -1
     for i in range(len(index)):
         b = index[i] // block
+        if b == last:  # runs of slots in one block (inserts) rescan it once
+            continue
+        last = b
         total, smallest = 0.0, np.inf
         for j in range(b * block, (b + 1) * block):
             x = flat[j]

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from distpatrol.replay.kernels import claim
+
 
 class RoundRobinWriter:
     """Hands out slots oldest first (a ring) and stamps each slot with a generation.
@@ -27,12 +29,8 @@ class RoundRobinWriter:
 
     def claim(self, n: int) -> np.ndarray:
         """The next `n` slots in ring order (repeating when n > capacity), their generations bumped."""
-        slots = (self.cursor + np.arange(n, dtype=np.int64)) % self.capacity
+        slots = claim(self.generation, self.cursor, n)
         self.cursor += n
-        if n <= self.capacity:
-            self.generation[slots] += 1
-        else:
-            np.add.at(self.generation, slots, 1)
         return slots
 
     def invalidate(self, slots: np.ndarray) -> None:
