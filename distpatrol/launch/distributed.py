@@ -139,14 +139,15 @@ def train_distributed(
                     roles.learner.call("save", str(out / "checkpoints" / f"episode_{done:06d}"), _counters(record, roles, stats))
                     next_ckpt += t.checkpoint_every
                 elapsed = time.monotonic() - begin
+                workers = stats["workers"]
+                lag = (learner["version"] - np.mean([w["policy_version"] for w in workers])) * t.weights_every
+                stats["driver"] = {"episodes": done, "policy_lag": lag}
                 if on_status is not None:
                     on_status(stats, elapsed)
-                workers = stats["workers"]
-                stats["driver"] = {"episodes": done}
                 progress.update(
                     done,
                     env_steps_s=sum(w["env_steps"] for w in workers) * cfg.env.batch / max(elapsed, 1e-9),
-                    updates_s=learner["updates_per_s"], replay=stats["replay"]["size"], lag=learner["policy_lag"],
+                    updates_s=learner["updates_per_s"], replay=stats["replay"]["size"], lag=lag,
                     eps=float(np.mean([w["epsilon"] for w in workers])), loss=learner["loss"],
                     eval=record.evaluations[-1]["score"] if record.evaluations else float("nan"),
                 )

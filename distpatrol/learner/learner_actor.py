@@ -58,7 +58,7 @@ class LearnerActor:
         self.sample_wait_s = 0.0
         self.last_metrics: dict = {}
         self.loss_window: list[float] = []
-        self.policy_lag = float("nan")
+        self.sample_age = float("nan")
         self.started = time.monotonic()
 
     # ------------------------------------------------------------------ control
@@ -107,7 +107,7 @@ class LearnerActor:
         with self.lock:
             metrics, priorities = self.learner.step(sample)
         self.priorities.put(self.codec.encode_priorities(sample.info.index, sample.info.generation, priorities))
-        self.policy_lag = float(self.learner.version - np.mean(sample.version)) * self.weights_every
+        self.sample_age = float(self.learner.version - np.mean(sample.version)) * self.weights_every
         if self.learner.updates % self.weights_every == 0:
             self.publish_weights()
         self.last_metrics = metrics
@@ -149,7 +149,7 @@ class LearnerActor:
             "version": self.learner.version,
             "weights_published": self.weights_published,
             "loss": self.last_metrics.get("loss", float("nan")),
-            "policy_lag": self.policy_lag,
+            "sample_age": self.sample_age,
             "sample_wait_s": self.sample_wait_s,
             "target_copies": self.learner.target_copies,
             "dropped": dict(self.drops.counts),

@@ -47,7 +47,8 @@ METRICS: dict[str, Metric] = {
     "updates": Metric("learner_updates", "counter", "Q-network updates."),
     "weights_published": Metric("weights_published", "counter", "Weight versions published by the learner."),
     "loss": Metric("learner_loss", "gauge", "Mean TD loss of the last logged window."),
-    "policy_lag": Metric("policy_lag_updates", "gauge", "Learner updates between the acting weights and the learner, mean over the last batch."),
+    "policy_lag": Metric("policy_lag_updates", "gauge", "Learner updates since the weights the workers act with, mean over workers."),
+    "sample_age": Metric("sample_age_updates", "gauge", "Learner updates since the weights that produced the last batch, mean over it."),
     "sample_wait_s": Metric("learner_sample_wait_seconds", "counter", "Time the learner waited for samples."),
 }
 

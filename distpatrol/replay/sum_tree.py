@@ -47,6 +47,8 @@ class SumTree:
         self.sums = np.zeros(blocks, dtype=np.float64)
         self.mins = np.full(blocks, np.inf, dtype=np.float64)
         """Smallest positive leaf of each block (+inf when it has none)."""
+        self.update(np.zeros(0, np.int64), np.zeros(0))  # load the compiled kernels now, not in the first insert
+        self.find(np.zeros(0))
 
     @property
     def total(self) -> float:

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import msgpack
 import numpy as np
 
+from distpatrol.transport import checks
 from distpatrol.transport.keys import NETS
 from distpatrol.types import Sample, SampleInfo, StepBatch, StepState, WeightsMsg
 
@@ -25,6 +26,7 @@ _WEIGHTS_HEADER = 4096
 #: Wire dtypes (explicit byte order, so the format does not depend on the host).
 _U8, _I8, _I16, _I64 = np.dtype("|u1"), np.dtype("|i1"), np.dtype("<i2"), np.dtype("<i8")
 _F32, _F64, _BOOL = np.dtype("<f4"), np.dtype("<f8"), np.dtype("|b1")
+_DTYPE_STR = {dtype: dtype.str for dtype in (_U8, _I8, _I16, _I64, _F32, _F64, _BOOL)}
 
 _ARRAY_KEYS = frozenset({"b", "d", "s"})
 _STATE_KEYS = frozenset({"idleness", "estimate", "positions", "active", "trail"})
@@ -124,6 +126,11 @@ class Codec:
     shapes and values before building anything, raise DecodeError otherwise, and return read-only
     arrays backed by bytes objects of their own (never the input buffer).
 
+    Decoding is on the ingest path, so its checks are few whole-array operations: each array map
+    is compared with the expected one of its row count (`_Rows`, cached), integer and bool ranges
+    are byte-table lookups (`bytes.translate`), and cells are checked with one scaled maximum per
+    field; a map that is not exactly as expected goes through `_array`, which names the fault.
+
     Examples:
         >>> codec = Codec(Limits(n_agents=2, height=5, width=5, trail_length=3))
         >>> codec.decode_sample_request(codec.encode_sample_request(64, 0.4, request_id=7))
@@ -145,6 +152,7 @@ class Codec:
             "active": (_BOOL, (n,)),
             "trail": (_I16, (n, t, 2)),
         }
+        self._rows: dict[int, _Rows] = {}
 
     # ------------------------------------------------------------------ step batches
     def encode_step_batch(self, batch: StepBatch) -> bytes:
@@ -161,20 +169,20 @@ class Codec:
         """A StepBatch of 1..max_lakes distinct lakes in [0, max_lakes), or DecodeError."""
         lim = self.limits
         msg = _unpack(data, "step_batch", _STEP_KEYS, lim.max_message_bytes)
-        worker, seq, version = (_int(msg, name) for name in ("worker", "seq", "version"))
+        worker, seq, version = _int(msg, "worker"), _int(msg, "seq"), _int(msg, "version")
         state = self._decode_state(msg["state"], "state", max_rows=lim.max_lakes)
-        rows, n = len(state.active), lim.n_agents
-        lakes = _array(msg["lakes"], "lakes", _I64, (rows,))
-        if lakes.min() < 0 or lakes.max() >= lim.max_lakes or len(np.unique(lakes)) != rows:
+        rows = len(state.active)
+        fields = self._rows_of(rows)
+        lakes = _take(msg["lakes"], fields.lakes)
+        if not checks.distinct_below(lakes, lim.max_lakes):
             raise DecodeError("value", f"lakes: expected distinct indices in [0, {lim.max_lakes})")
-        actions = _array(msg["actions"], "actions", _I8, (rows, n))
-        if actions.min() < -1 or actions.max() > 7:
+        actions = _take(msg["actions"], fields.actions)
+        if msg["actions"]["b"].translate(None, _ACTION_BYTES):
             raise DecodeError("value", "actions: expected values in [-1, 7]")
         return StepBatch(
-            worker=worker, seq=seq, version=version, lakes=lakes, first=_array(msg["first"], "first", _BOOL, (rows,)),
-            state=state, actions=actions, rewards=_finite(_array(msg["rewards"], "rewards", _F32, (rows, n)), "rewards"),
-            terminated=_array(msg["terminated"], "terminated", _BOOL, (rows, n)),
-            valid=_array(msg["valid"], "valid", _BOOL, (rows, n)),
+            worker, seq, version, lakes, _take(msg["first"], fields.first), state, actions,
+            _finite(_take(msg["rewards"], fields.rewards), "rewards"), _take(msg["terminated"], fields.terminated),
+            _take(msg["valid"], fields.valid),
         )
 
     # ------------------------------------------------------------------ sample requests and samples
@@ -213,24 +221,25 @@ class Codec:
         if body is None:
             return request_id, None
         _keys(body, _SAMPLE_BODY_KEYS, "sample")
-        index = _nonnegative(_array(body["index"], "index", _I64, (None,), lim.max_sample), "index")
-        rows = (len(index),)
-        agent = _array(body["agent"], "agent", _I64, rows)
-        action = _array(body["action"], "action", _I64, rows)
-        if agent.min() < 0 or agent.max() >= lim.n_agents:
+        rows = _leading(body["index"], lim.max_sample) or len(_array(body["index"], "index", _I64, (None,), lim.max_sample))
+        fields = self._rows_of(rows)
+        index = _nonnegative(_take(body["index"], fields.index), "index")
+        agent = _take(body["agent"], fields.agent)
+        action = _take(body["action"], fields.action)
+        if not checks.within(agent, 0, lim.n_agents - 1):
             raise DecodeError("value", f"agent: expected values in [0, {lim.n_agents})")
-        if action.min() < 0 or action.max() > 7:
+        if not checks.within(action, 0, 7):
             raise DecodeError("value", "action: expected values in [0, 8)")
         info = SampleInfo(
-            index=index, generation=_nonnegative(_array(body["generation"], "generation", _I64, rows), "generation"),
-            weight=_finite(_array(body["weight"], "weight", _F32, rows), "weight"),
+            index=index, generation=_nonnegative(_take(body["generation"], fields.generation), "generation"),
+            weight=_finite(_take(body["weight"], fields.weight), "weight"),
         )
         sample = Sample(
-            info=info, state=self._decode_state(body["state"], "state", rows=rows[0]),
-            next_state=self._decode_state(body["next_state"], "next_state", rows=rows[0]), agent=agent, action=action,
-            reward=_finite(_array(body["reward"], "reward", _F32, rows), "reward"),
-            discount=_finite(_array(body["discount"], "discount", _F32, rows), "discount"),
-            version=_nonnegative(_array(body["version"], "version", _I64, rows), "version"),
+            info=info, state=self._decode_state(body["state"], "state", rows=rows),
+            next_state=self._decode_state(body["next_state"], "next_state", rows=rows), agent=agent, action=action,
+            reward=_finite(_take(body["reward"], fields.reward), "reward"),
+            discount=_finite(_take(body["discount"], fields.discount), "discount"),
+            version=_nonnegative(_take(body["version"], fields.version), "version"),
         )
         return request_id, sample
 
@@ -244,20 +253,24 @@ class Codec:
 
     def decode_priorities(self, data: bytes) -> Priorities:
         """1..max_sample slots with finite priorities >= 0, or DecodeError."""
-        msg = _unpack(data, "priorities", _PRIORITY_KEYS, self.limits.max_message_bytes)
-        index = _nonnegative(_array(msg["index"], "index", _I64, (None,), self.limits.max_sample), "index")
-        rows = (len(index),)
-        priorities = _finite(_array(msg["priorities"], "priorities", _F64, rows), "priorities")
+        lim = self.limits
+        msg = _unpack(data, "priorities", _PRIORITY_KEYS, lim.max_message_bytes)
+        rows = _leading(msg["index"], lim.max_sample) or len(_array(msg["index"], "index", _I64, (None,), lim.max_sample))
+        fields = self._rows_of(rows)
+        index = _nonnegative(_take(msg["index"], fields.index), "index")
+        priorities = _finite(_take(msg["priorities"], fields.priorities), "priorities")
         if priorities.min() < 0:
             raise DecodeError("value", "priorities: expected values >= 0")
-        generation = _nonnegative(_array(msg["generation"], "generation", _I64, rows), "generation")
+        generation = _nonnegative(_take(msg["generation"], fields.generation), "generation")
         return Priorities(index=index, generation=generation, priorities=priorities)
 
     # ------------------------------------------------------------------ weights
     def encode_weights(self, msg: WeightsMsg, net: str) -> bytes:
         """Versioned weights of `net` ("qnet" or "vae") with the sha256 of the blob."""
-        blob = bytes(msg.blob)
-        return _pack("weights", net=net, version=int(msg.version), sha256=hashlib.sha256(blob).digest(), blob=blob)
+        blob = msg.blob if type(msg.blob) is bytes else bytes(msg.blob)
+        fields = {"net": net, "version": int(msg.version), "sha256": hashlib.sha256(blob).digest(), "blob": blob}
+        # Not _pack: a thread's Packer would keep a buffer the size of the largest blob.
+        return msgpack.packb({"v": SCHEMA_VERSION, "k": "weights", **fields}, use_bin_type=True)
 
     def decode_weights(self, data: bytes) -> tuple[str, WeightsMsg]:
         """(net, weights) whose blob matches its checksum, or DecodeError."""
@@ -277,43 +290,136 @@ class Codec:
 
     # ------------------------------------------------------------------ states
     def _encode_state(self, state: StepState) -> dict:
-        return {name: _wire(name, getattr(state, name), dtype) for name, (dtype, _) in self._state_tail.items()}
+        return {
+            "idleness": _wire("idleness", state.idleness, _U8), "estimate": _wire("estimate", state.estimate, _U8),
+            "positions": _wire("positions", state.positions, _I16), "active": _wire("active", state.active, _BOOL),
+            "trail": _wire("trail", state.trail, _I16),
+        }
 
     def _decode_state(self, value, name: str, *, rows: int | None = None, max_rows: int = 0) -> StepState:
         """A StepState of `rows` rows (or of 1..max_rows, read from its idleness) with cells on the map."""
         _keys(value, _STATE_KEYS, name)
-        tail = self._state_tail
-        idleness = _array(value["idleness"], f"{name}.idleness", _U8, (rows, *tail["idleness"][1]), max_rows)
-        rows = len(idleness)
-        arrays = {
-            field_name: _array(value[field_name], f"{name}.{field_name}", dtype, (rows, *shape))
-            for field_name, (dtype, shape) in tail.items() if field_name != "idleness"
-        }
+        if rows is None:
+            idleness = value["idleness"]
+            rows = _leading(idleness, max_rows) or len(
+                _array(idleness, f"{name}.idleness", _U8, (None, *self._state_tail["idleness"][1]), max_rows)
+            )
+        idleness, estimate, positions, active, trail = self._rows_of(rows).states[name]
+        state = StepState(
+            _take(value["idleness"], idleness), _take(value["estimate"], estimate),
+            _take(value["positions"], positions), _take(value["active"], active), _take(value["trail"], trail),
+        )
         height, width = self.limits.height, self.limits.width
-        for field_name, none_allowed in (("positions", False), ("trail", True)):
-            cells = arrays[field_name]
-            r, c = cells[..., 0], cells[..., 1]
-            ok = (r >= 0) & (r < height) & (c >= 0) & (c < width)
-            if none_allowed:
-                ok |= (r == -1) & (c == -1)
-            if not ok.all():
-                raise DecodeError("value", f"{name}.{field_name}: cells off the {height}x{width} map")
-        return StepState(idleness=idleness, **arrays)
+        fault = checks.cells_fault(state.positions, state.trail, height, width)
+        if fault != checks.CELLS_OK:
+            field_name = "positions" if fault == checks.POSITIONS_OFF else "trail"
+            raise DecodeError("value", f"{name}.{field_name}: cells off the {height}x{width} map")
+        return state
+
+    def _rows_of(self, rows: int) -> _Rows:
+        """The expected array maps of messages with `rows` rows (cached for a few row counts)."""
+        fields = self._rows.get(rows)
+        if fields is None:
+            fields = _Rows(self._state_tail, rows)
+            if len(self._rows) < _CACHED_ROW_COUNTS:
+                self._rows[rows] = fields
+        return fields
+
+
+_CACHED_ROW_COUNTS = 64
+_ndarray = np.ndarray
+"""Called as _ndarray(shape, dtype, buffer): a read-only view of the bytes, faster than np.frombuffer + reshape."""
+#: bytes.translate tables: deleting the allowed bytes leaves the bad ones.
+_BOOL_BYTES = b"\x00\x01"
+_ACTION_BYTES = bytes([*range(8), 0xFF])
+"""int8 -1..7."""
+
+
+class _Field:
+    """The array map `_take` expects: dtype, shape and byte length; `name` for `_array`'s messages."""
+
+    __slots__ = ("name", "dtype", "dtype_str", "shape", "dims", "types", "no_ones", "nbytes", "boolean")
+
+    def __init__(self, name: str, dtype: np.dtype, shape: tuple):
+        self.name, self.dtype, self.dtype_str, self.shape = name, dtype, dtype.str, shape
+        self.dims, self.types, self.no_ones = list(shape), [int] * len(shape), 1 not in shape
+        self.nbytes, self.boolean = math.prod(shape) * dtype.itemsize, dtype == _BOOL
+
+
+class _Rows:
+    """Every message's expected array maps at one row count (lakes of a StepBatch, transitions of a sample)."""
+
+    def __init__(self, state_tail: dict, rows: int):
+        self.states = {
+            name: tuple(_Field(f"{name}.{field}", dtype, (rows, *shape)) for field, (dtype, shape) in state_tail.items())
+            for name in ("state", "next_state")
+        }
+        n = state_tail["active"][1]
+        flat, per_agent = (rows,), (rows, *n)
+        self.lakes, self.first = _Field("lakes", _I64, flat), _Field("first", _BOOL, flat)
+        self.actions, self.rewards = _Field("actions", _I8, per_agent), _Field("rewards", _F32, per_agent)
+        self.terminated, self.valid = _Field("terminated", _BOOL, per_agent), _Field("valid", _BOOL, per_agent)
+        for name, dtype in (("index", _I64), ("generation", _I64), ("weight", _F32), ("agent", _I64),
+                            ("action", _I64), ("reward", _F32), ("discount", _F32), ("version", _I64),
+                            ("priorities", _F64)):
+            setattr(self, name, _Field(name, dtype, flat))
+
+
+def _take(value, field: _Field) -> np.ndarray:
+    """`_array(value, field.name, field.dtype, field.shape)`, the expected map first.
+
+    A map of exactly the keys b, d and s whose dtype string, shape (a list of ints) and byte length
+    are the expected ones (bool bytes 0 or 1) is what `_array` accepts; anything else goes to it.
+    """
+    if type(value) is dict and len(value) == 3:
+        try:
+            data, dims, dtype_str = value["b"], value["s"], value["d"]
+        except KeyError:
+            pass
+        else:
+            if (
+                type(data) is bytes and len(data) == field.nbytes and dtype_str == field.dtype_str
+                and type(dims) is list and dims == field.dims
+                # Entries equal to the expected ints are ints, equal floats (which make the sum a float) or True for 1.
+                and type(sum(dims)) is int and (field.no_ones or list(map(type, dims)) == field.types)
+                and not (field.boolean and data.translate(None, _BOOL_BYTES))
+            ):
+                return _ndarray(field.shape, field.dtype, data)
+    return _array(value, field.name, field.dtype, field.shape)
+
+
+def _leading(value, max_rows: int) -> int:
+    """The first dimension of array map `value` if it is an int in 1..max_rows, else 0 (for `_array` to explain)."""
+    if type(value) is dict and type(dims := value.get("s")) is list and dims and type(rows := dims[0]) is int:
+        return rows if 1 <= rows <= max_rows else 0
+    return 0
 
 
 def _pack(kind: str, **fields) -> bytes:
-    return msgpack.packb({"v": SCHEMA_VERSION, "k": kind, **fields}, use_bin_type=True)
+    """The message; each thread packs with a Packer of its own, whose buffer has grown to its messages' size."""
+    try:
+        packer = _packers.packer
+    except AttributeError:
+        packer = _packers.packer = msgpack.Packer(use_bin_type=True)
+    return packer.pack({"v": SCHEMA_VERSION, "k": kind, **fields})
+
+
+_packers = threading.local()
 
 
 def _wire(name: str, values, dtype: np.dtype) -> dict:
-    """The array map of `values` in the wire dtype; ValueError when integer or bool values do not fit it."""
-    array = np.asarray(values)
+    """The array map of `values` in the wire dtype; ValueError when integer or bool values do not fit it.
+
+    Contiguous arrays travel as memoryviews: msgpack copies them once, into the message.
+    """
+    array = values if type(values) is np.ndarray else np.asarray(values)
     if array.dtype != dtype:
         cast = array.astype(dtype)
         if dtype.kind != "f" and not np.array_equal(cast, array):
             raise ValueError(f"{name}: values do not fit {dtype}")
         array = cast
-    return {"b": array.tobytes(), "d": dtype.str, "s": list(array.shape)}
+    data = array.data
+    return {"b": data if data.c_contiguous else array.tobytes(), "d": _DTYPE_STR[dtype], "s": list(array.shape)}
 
 
 def _unpack(data: bytes, kind: str, keys: frozenset, max_bytes: int) -> dict:
@@ -382,12 +488,12 @@ def _array(value, name: str, dtype: np.dtype, shape: tuple, max_rows: int = 0) -
 
 
 def _finite(array: np.ndarray, name: str) -> np.ndarray:
-    if not np.isfinite(array).all():
+    if not checks.all_finite(array):
         raise DecodeError("non_finite", f"{name}: NaN or infinite values")
     return array
 
 
 def _nonnegative(array: np.ndarray, name: str) -> np.ndarray:
-    if array.min() < 0:
+    if not checks.within(array, 0, _INT64_MAX):
         raise DecodeError("value", f"{name}: expected values >= 0")
     return array

@@ -91,7 +91,7 @@ def test_learner_trains_on_served_samples_and_workers_take_only_newer_weights(cf
     LoopbackTransport(bus).publisher(make_keys(cfg).params("qnet")).put(old)
     actor.step()
     assert actor.worker.version == 4
-    assert np.isfinite(learner.stats()["policy_lag"])
+    assert np.isfinite(learner.stats()["sample_age"])
 
 
 def test_blocked_ingest_waits_for_samples_and_is_released_by_stop(cfg, bus):
