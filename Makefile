@@ -29,6 +29,8 @@ bench: $(STAMP)
 	$(BIN)/distpatrol bench env --json
 	$(BIN)/distpatrol bench replay --json
 	$(BIN)/distpatrol bench learner --json
+	$(BIN)/distpatrol bench transport --json
+	$(BIN)/distpatrol bench e2e --config configs/local.yaml --json --seconds 120
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .hypothesis

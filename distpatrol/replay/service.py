@@ -26,6 +26,7 @@ class ReplayService:
     def __init__(self, buffer: ReplayBuffer, codec: Codec, keys: Keys, *, block_inserts: bool = False):
         self.buffer = buffer
         self.codec = codec
+        codec.warm_up()  # load the compiled checks before the first message, not during it
         self.keys = keys
         self.block_inserts = block_inserts
         self.lock = threading.Lock()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
 import threading
@@ -126,10 +127,12 @@ class Codec:
     shapes and values before building anything, raise DecodeError otherwise, and return read-only
     arrays backed by bytes objects of their own (never the input buffer).
 
-    Decoding is on the ingest path, so its checks are few whole-array operations: each array map
-    is compared with the expected one of its row count (`_Rows`, cached), integer and bool ranges
-    are byte-table lookups (`bytes.translate`), and cells are checked with one scaled maximum per
-    field; a map that is not exactly as expected goes through `_array`, which names the fault.
+    Decoding is on the replay's ingest path, where each numpy call on a small array costs
+    microseconds, so a decoder makes few: each array map is compared with the one expected at its
+    row count (`_Field`s, cached by row count) and viewed in one call, bool bytes are checked with
+    `bytes.translate`, and values in compiled passes (`checks`, a StepBatch's all in one; call
+    `warm_up` before serving). A map that is not exactly as expected goes to `_array`, which names
+    the fault. A message with several faults is rejected for the first in field order.
 
     Examples:
         >>> codec = Codec(Limits(n_agents=2, height=5, width=5, trail_length=3))
@@ -154,6 +157,38 @@ class Codec:
         }
         self._rows: dict[int, _Rows] = {}
 
+    def warm_up(self) -> None:
+        """Load the decoders' compiled checks now, so that the first message served does not wait for them.
+
+        The first call in a process loads them from numba's cache (well under a second), or compiles
+        them where there is none yet (seconds); later calls cost microseconds. It decodes one message
+        of each kind with arrays (of one row, on a 1 x 1 map), and a StepBatch whose last array has
+        the wrong shape (its values are then checked one array at a time), so every check is called
+        as the decoders call it.
+        """
+        codec = Codec(Limits(n_agents=1, height=1, width=1, trail_length=1))
+        zeros = np.zeros(1, np.int64)
+        flags, floats = np.ones((1, 1), bool), np.zeros(1, np.float32)
+        state = StepState(
+            idleness=np.zeros((1, 1, 1), np.uint8), estimate=np.zeros((1, 1, 1), np.uint8),
+            positions=np.zeros((1, 1, 2), np.int16), active=flags, trail=np.zeros((1, 1, 1, 2), np.int16),
+        )
+        batch = StepBatch(
+            worker=0, seq=0, version=0, lakes=zeros, first=flags[0], state=state, actions=np.zeros((1, 1), np.int8),
+            rewards=floats[None], terminated=flags, valid=flags,
+        )
+        sample = Sample(
+            info=SampleInfo(index=zeros, generation=zeros, weight=floats), state=state, next_state=state,
+            agent=zeros, action=zeros, reward=floats, discount=floats, version=zeros,
+        )
+        codec.decode_step_batch(codec.encode_step_batch(batch))
+        try:
+            codec.decode_step_batch(codec.encode_step_batch(dataclasses.replace(batch, valid=np.ones((1, 2), bool))))
+        except DecodeError:
+            pass
+        codec.decode_sample(codec.encode_sample(sample, request_id=0))
+        codec.decode_priorities(codec.encode_priorities(zeros, zeros, np.ones(1)))
+
     # ------------------------------------------------------------------ step batches
     def encode_step_batch(self, batch: StepBatch) -> bytes:
         """A worker's StepBatch."""
@@ -170,20 +205,37 @@ class Codec:
         lim = self.limits
         msg = _unpack(data, "step_batch", _STEP_KEYS, lim.max_message_bytes)
         worker, seq, version = _int(msg, "worker"), _int(msg, "seq"), _int(msg, "version")
-        state = self._decode_state(msg["state"], "state", max_rows=lim.max_lakes)
-        rows = len(state.active)
-        fields = self._rows_of(rows)
-        lakes = _take(msg["lakes"], fields.lakes)
-        if not checks.distinct_below(lakes, lim.max_lakes):
-            raise DecodeError("value", f"lakes: expected distinct indices in [0, {lim.max_lakes})")
-        actions = _take(msg["actions"], fields.actions)
-        if msg["actions"]["b"].translate(None, _ACTION_BYTES):
+        state = self._decode_state(msg["state"], "state", max_rows=lim.max_lakes, check_cells=False)
+        fields = self._rows_of(len(state.active))
+        # The arrays' maps first, then their values in one compiled pass. At a fault, the values decoded
+        # before it are checked (`_check_step_values`), so the reason is the first fault's in field order.
+        lakes = actions = rewards = None
+        try:
+            lakes = _take(msg["lakes"], fields.lakes)
+            actions = _take(msg["actions"], fields.actions)
+            first = _take(msg["first"], fields.first)
+            rewards = _take(msg["rewards"], fields.rewards)
+            terminated, valid = _take(msg["terminated"], fields.terminated), _take(msg["valid"], fields.valid)
+        except DecodeError:
+            self._check_step_values(state, lakes, actions, rewards)
+            raise
+        if checks.step_batch_fault(
+            state.positions, state.trail, lim.height, lim.width, lakes, lim.max_lakes, actions, rewards
+        ) != checks.OK:
+            self._check_step_values(state, lakes, actions, rewards)  # raises the fault's DecodeError
+        # Positional (quicker): the round-trip tests pin StepBatch's field order.
+        return StepBatch(worker, seq, version, lakes, first, state, actions, rewards, terminated, valid)
+
+    def _check_step_values(self, state: StepState, lakes, actions, rewards) -> None:
+        """Check, in field order, the values of a StepBatch's cells and of its arrays decoded so far (not None)."""
+        max_lakes = self.limits.max_lakes
+        self._check_cells(state, "state")
+        if lakes is not None and not checks.distinct_below(lakes, max_lakes):
+            raise DecodeError("value", f"lakes: expected distinct indices in [0, {max_lakes})")
+        if actions is not None and not checks.within(actions, -1, 7):
             raise DecodeError("value", "actions: expected values in [-1, 7]")
-        return StepBatch(
-            worker, seq, version, lakes, _take(msg["first"], fields.first), state, actions,
-            _finite(_take(msg["rewards"], fields.rewards), "rewards"), _take(msg["terminated"], fields.terminated),
-            _take(msg["valid"], fields.valid),
-        )
+        if rewards is not None:
+            _finite(rewards, "rewards")
 
     # ------------------------------------------------------------------ sample requests and samples
     def encode_sample_request(self, batch_size: int, beta: float, request_id: int) -> bytes:
@@ -221,7 +273,7 @@ class Codec:
         if body is None:
             return request_id, None
         _keys(body, _SAMPLE_BODY_KEYS, "sample")
-        rows = _leading(body["index"], lim.max_sample) or len(_array(body["index"], "index", _I64, (None,), lim.max_sample))
+        rows = _row_count(body["index"], "index", _I64, (), lim.max_sample)
         fields = self._rows_of(rows)
         index = _nonnegative(_take(body["index"], fields.index), "index")
         agent = _take(body["agent"], fields.agent)
@@ -255,7 +307,7 @@ class Codec:
         """1..max_sample slots with finite priorities >= 0, or DecodeError."""
         lim = self.limits
         msg = _unpack(data, "priorities", _PRIORITY_KEYS, lim.max_message_bytes)
-        rows = _leading(msg["index"], lim.max_sample) or len(_array(msg["index"], "index", _I64, (None,), lim.max_sample))
+        rows = _row_count(msg["index"], "index", _I64, (), lim.max_sample)
         fields = self._rows_of(rows)
         index = _nonnegative(_take(msg["index"], fields.index), "index")
         priorities = _finite(_take(msg["priorities"], fields.priorities), "priorities")
@@ -267,9 +319,9 @@ class Codec:
     # ------------------------------------------------------------------ weights
     def encode_weights(self, msg: WeightsMsg, net: str) -> bytes:
         """Versioned weights of `net` ("qnet" or "vae") with the sha256 of the blob."""
-        blob = msg.blob if type(msg.blob) is bytes else bytes(msg.blob)
+        blob = bytes(msg.blob)
         fields = {"net": net, "version": int(msg.version), "sha256": hashlib.sha256(blob).digest(), "blob": blob}
-        # Not _pack: a thread's Packer would keep a buffer the size of the largest blob.
+        # Not _pack: its Packer would keep a buffer the size of the largest blob for the thread's life.
         return msgpack.packb({"v": SCHEMA_VERSION, "k": "weights", **fields}, use_bin_type=True)
 
     def decode_weights(self, data: bytes) -> tuple[str, WeightsMsg]:
@@ -296,25 +348,28 @@ class Codec:
             "trail": _wire("trail", state.trail, _I16),
         }
 
-    def _decode_state(self, value, name: str, *, rows: int | None = None, max_rows: int = 0) -> StepState:
-        """A StepState of `rows` rows (or of 1..max_rows, read from its idleness) with cells on the map."""
+    def _decode_state(
+        self, value, name: str, *, rows: int | None = None, max_rows: int = 0, check_cells: bool = True
+    ) -> StepState:
+        """A StepState of `rows` rows (or of 1..max_rows, read from its idleness), with cells on the map."""
         _keys(value, _STATE_KEYS, name)
         if rows is None:
-            idleness = value["idleness"]
-            rows = _leading(idleness, max_rows) or len(
-                _array(idleness, f"{name}.idleness", _U8, (None, *self._state_tail["idleness"][1]), max_rows)
-            )
+            rows = _row_count(value["idleness"], f"{name}.idleness", _U8, self._state_tail["idleness"][1], max_rows)
         idleness, estimate, positions, active, trail = self._rows_of(rows).states[name]
         state = StepState(
             _take(value["idleness"], idleness), _take(value["estimate"], estimate),
             _take(value["positions"], positions), _take(value["active"], active), _take(value["trail"], trail),
         )
+        if check_cells:
+            self._check_cells(state, name)
+        return state
+
+    def _check_cells(self, state: StepState, name: str) -> None:
         height, width = self.limits.height, self.limits.width
         fault = checks.cells_fault(state.positions, state.trail, height, width)
-        if fault != checks.CELLS_OK:
-            field_name = "positions" if fault == checks.POSITIONS_OFF else "trail"
+        if fault != checks.OK:
+            field_name = "positions" if fault == checks.POSITIONS else "trail"
             raise DecodeError("value", f"{name}.{field_name}: cells off the {height}x{width} map")
-        return state
 
     def _rows_of(self, rows: int) -> _Rows:
         """The expected array maps of messages with `rows` rows (cached for a few row counts)."""
@@ -326,17 +381,16 @@ class Codec:
         return fields
 
 
+#: Row counts whose expected maps a Codec keeps (messages of other counts build theirs each time).
 _CACHED_ROW_COUNTS = 64
+#: Called as _ndarray(shape, dtype, buffer): a read-only view of bytes, faster than np.frombuffer + reshape.
 _ndarray = np.ndarray
-"""Called as _ndarray(shape, dtype, buffer): a read-only view of the bytes, faster than np.frombuffer + reshape."""
-#: bytes.translate tables: deleting the allowed bytes leaves the bad ones.
+#: What bytes.translate(None, ...) deletes from a bool array's bytes: anything left is a bad value.
 _BOOL_BYTES = b"\x00\x01"
-_ACTION_BYTES = bytes([*range(8), 0xFF])
-"""int8 -1..7."""
 
 
 class _Field:
-    """The array map `_take` expects: dtype, shape and byte length; `name` for `_array`'s messages."""
+    """An array map that `_take` expects: dtype, shape and byte length; `name` for `_array`'s messages."""
 
     __slots__ = ("name", "dtype", "dtype_str", "shape", "dims", "types", "no_ones", "nbytes", "boolean")
 
@@ -351,18 +405,21 @@ class _Rows:
 
     def __init__(self, state_tail: dict, rows: int):
         self.states = {
-            name: tuple(_Field(f"{name}.{field}", dtype, (rows, *shape)) for field, (dtype, shape) in state_tail.items())
+            name: tuple(_Field(f"{name}.{field}", dtype, (rows, *tail)) for field, (dtype, tail) in state_tail.items())
             for name in ("state", "next_state")
         }
-        n = state_tail["active"][1]
-        flat, per_agent = (rows,), (rows, *n)
-        self.lakes, self.first = _Field("lakes", _I64, flat), _Field("first", _BOOL, flat)
+        per_agent = (rows, *state_tail["active"][1])
+        # StepBatch
+        self.lakes, self.first = _Field("lakes", _I64, (rows,)), _Field("first", _BOOL, (rows,))
         self.actions, self.rewards = _Field("actions", _I8, per_agent), _Field("rewards", _F32, per_agent)
         self.terminated, self.valid = _Field("terminated", _BOOL, per_agent), _Field("valid", _BOOL, per_agent)
-        for name, dtype in (("index", _I64), ("generation", _I64), ("weight", _F32), ("agent", _I64),
-                            ("action", _I64), ("reward", _F32), ("discount", _F32), ("version", _I64),
-                            ("priorities", _F64)):
-            setattr(self, name, _Field(name, dtype, flat))
+        # Sample
+        self.index, self.generation = _Field("index", _I64, (rows,)), _Field("generation", _I64, (rows,))
+        self.weight, self.agent = _Field("weight", _F32, (rows,)), _Field("agent", _I64, (rows,))
+        self.action, self.reward = _Field("action", _I64, (rows,)), _Field("reward", _F32, (rows,))
+        self.discount, self.version = _Field("discount", _F32, (rows,)), _Field("version", _I64, (rows,))
+        # Priorities (and index, generation)
+        self.priorities = _Field("priorities", _F64, (rows,))
 
 
 def _take(value, field: _Field) -> np.ndarray:
@@ -380,7 +437,8 @@ def _take(value, field: _Field) -> np.ndarray:
             if (
                 type(data) is bytes and len(data) == field.nbytes and dtype_str == field.dtype_str
                 and type(dims) is list and dims == field.dims
-                # Entries equal to the expected ints are ints, equal floats (which make the sum a float) or True for 1.
+                # Entries equal to the expected ints are ints, equal floats (a float makes the sum one) or True
+                # (== 1: only where 1 is expected); the sum is quicker than the types.
                 and type(sum(dims)) is int and (field.no_ones or list(map(type, dims)) == field.types)
                 and not (field.boolean and data.translate(None, _BOOL_BYTES))
             ):
@@ -388,23 +446,32 @@ def _take(value, field: _Field) -> np.ndarray:
     return _array(value, field.name, field.dtype, field.shape)
 
 
-def _leading(value, max_rows: int) -> int:
-    """The first dimension of array map `value` if it is an int in 1..max_rows, else 0 (for `_array` to explain)."""
+def _row_count(value, name: str, dtype: np.dtype, tail: tuple, max_rows: int) -> int:
+    """The rows of array map `value` of shape (1..max_rows, *tail), read off its shape: `_take` checks the rest.
+
+    Where its shape holds no such count, `_array` raises the reason.
+    """
     if type(value) is dict and type(dims := value.get("s")) is list and dims and type(rows := dims[0]) is int:
-        return rows if 1 <= rows <= max_rows else 0
-    return 0
+        if 1 <= rows <= max_rows:
+            return rows
+    return len(_array(value, name, dtype, (None, *tail), max_rows))
 
 
 def _pack(kind: str, **fields) -> bytes:
-    """The message; each thread packs with a Packer of its own, whose buffer has grown to its messages' size."""
+    """The message, packed by the thread's Packer: its buffer stays grown to the messages' size (up to a bound)."""
     try:
         packer = _packers.packer
     except AttributeError:
         packer = _packers.packer = msgpack.Packer(use_bin_type=True)
-    return packer.pack({"v": SCHEMA_VERSION, "k": kind, **fields})
+    data = packer.pack({"v": SCHEMA_VERSION, "k": kind, **fields})
+    if len(data) > _PACKER_KEEPS_BYTES:
+        del _packers.packer  # and its big buffer
+    return data
 
 
 _packers = threading.local()
+#: Largest message after which a thread keeps its Packer (a fresh one grows its buffer by copies as it packs).
+_PACKER_KEEPS_BYTES = 16 * 2**20
 
 
 def _wire(name: str, values, dtype: np.dtype) -> dict:

@@ -5,13 +5,19 @@ from __future__ import annotations
 import dataclasses
 import doctest
 import hashlib
+import json
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
 
 import msgpack
+import numba
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from distpatrol.transport import checks
 from distpatrol.transport import codec as codec_module
 from distpatrol.transport.codec import REASONS, SCHEMA_VERSION, Codec, DecodeError, DropCounts, Limits
 from distpatrol.types import Sample, SampleInfo, StepBatch, StepState, WeightsMsg
@@ -343,3 +349,230 @@ def test_mutated_messages_decode_or_raise_decode_error(which, edits, cut):
 def test_well_formed_msgpack_with_wrong_values_raises_decode_error(value, field):
     data = edit(VALID[0], lambda m: m.update({field: value}))
     _decode_or_reject(CODEC.decode_step_batch, data)
+
+
+# ---------------------------------------------------------------------------------------------- fast paths
+def _reference_cells_ok(positions: np.ndarray, trail: np.ndarray) -> tuple[bool, bool]:
+    """The cell rules as plain numpy: positions on the map; trail entries on it or (-1, -1)."""
+    def on_map(cells):
+        return (cells[..., 0] >= 0) & (cells[..., 0] < H) & (cells[..., 1] >= 0) & (cells[..., 1] < W)
+    none = (trail[..., 0] == -1) & (trail[..., 1] == -1)
+    return bool(on_map(positions).all()), bool((on_map(trail) | none).all())
+
+
+_CELLS = st.tuples(st.integers(-32768, 32767), st.integers(-32768, 32767))
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1), spread=st.integers(0, 3),
+    position=st.none() | _CELLS | st.tuples(st.integers(-2, H), st.integers(-2, W)),
+    entry=st.none() | _CELLS | st.tuples(st.integers(-2, H), st.integers(-2, W)),
+)
+def test_cells_are_checked_as_the_reference_rules_say(seed, spread, position, entry):
+    """Cells on the map (or `spread` off it), with one position and one trail entry set to any cell."""
+    rng = np.random.default_rng(seed)
+    positions = np.stack([rng.integers(-spread, H + spread, (2, N)), rng.integers(-spread, W + spread, (2, N))], -1)
+    trail = np.stack([rng.integers(-spread, H + spread, (2, N, T)), rng.integers(-spread, W + spread, (2, N, T))], -1)
+    trail[rng.random((2, N, T)) < 0.4] = -1
+    if position is not None:
+        positions[rng.integers(2), rng.integers(N)] = position
+    if entry is not None:
+        trail[rng.integers(2), rng.integers(N), rng.integers(T)] = entry
+    positions, trail = positions.astype(np.int16), trail.astype(np.int16)
+    data = CODEC.encode_step_batch(random_batch(rows=2))
+    data = edit(data, lambda m: (m["state"]["positions"].update(b=positions.tobytes()),
+                                 m["state"]["trail"].update(b=trail.tobytes())))
+    positions_ok, trail_ok = _reference_cells_ok(positions, trail)
+    if positions_ok and trail_ok:
+        decoded = CODEC.decode_step_batch(data)
+        assert decoded.state.positions.tobytes() == positions.tobytes()
+        assert decoded.state.trail.tobytes() == trail.tobytes()
+    else:
+        with pytest.raises(DecodeError, match="positions" if not positions_ok else "trail") as info:
+            CODEC.decode_step_batch(data)
+        assert info.value.reason == "value"
+
+
+def test_values_at_the_edges_of_their_ranges():
+    batch = random_batch(rows=3)
+    positions = batch.state.positions.copy()
+    positions[0, 0], positions[1, 0] = (H - 1, W - 1), (0, 0)
+    trail = batch.state.trail.copy()
+    trail[0, 0, 0], trail[0, 1, 0] = (-1, -1), (H - 1, W - 1)
+    rewards = batch.rewards.copy()
+    rewards[0, :2] = np.finfo(np.float32).max, -np.finfo(np.float32).max  # finite, whatever their sum
+    edges = dataclasses.replace(
+        batch, lakes=np.array([0, LIMITS.max_lakes - 1, 3]), actions=np.tile(np.int8([-1, 7, 0]), (3, 1)),
+        rewards=rewards, state=dataclasses.replace(batch.state, positions=positions, trail=trail),
+    )
+    assert_same(edges, CODEC.decode_step_batch(CODEC.encode_step_batch(edges)))
+    for cell in ((-2, -2), (0, -1), (H, 0), (0, W)):
+        trail[0, 0, 0] = cell
+        assert reason(CODEC.decode_step_batch, _batch_with(state=_state_with(trail=trail[[0, 1, 2, 0, 1]]))) == "value"
+    assert reason(CODEC.decode_step_batch, _batch_with(lakes=np.array([-1, 0, 1, 2, 3]))) == "value"
+    actions = random_batch().actions.copy()
+    actions[0, 0] = -2
+    assert reason(CODEC.decode_step_batch, _batch_with(actions=actions)) == "value"
+    sample = random_sample()
+    edges = dataclasses.replace(sample, agent=np.arange(6) % N, action=np.arange(6) + 2)
+    assert_same(edges, CODEC.decode_sample(CODEC.encode_sample(edges, 1))[1])
+    for name, bad in (("agent", -1), ("action", 8), ("action", -1), ("version", -(2**63))):
+        values = getattr(sample, name).copy()
+        values[1] = bad
+        data = CODEC.encode_sample(dataclasses.replace(sample, **{name: values}), 1)
+        assert reason(CODEC.decode_sample, data) == "value"
+
+
+@pytest.mark.parametrize(
+    ("change", "expected"),
+    [
+        (lambda m: m["actions"].update(s=[float(d) for d in m["actions"]["s"]]), "shape"),
+        (lambda m: m["state"]["trail"].update(s=[1.0, N, T, 2]), "shape"),
+        (lambda m: m["lakes"].update(s=[True]), "shape"),
+        (lambda m: m["rewards"].update(s=[True, N]), "shape"),
+        (lambda m: m["first"].update(b=m["first"]["b"].decode("latin-1")), "malformed"),
+        (lambda m: m["valid"].update(b=m["valid"]["b"] + b"\x00"), "shape"),
+        (lambda m: m["terminated"].update(d="|u1"), "dtype"),
+        (lambda m: m["state"]["active"].update(b=b"\xff" * len(m["state"]["active"]["b"])), "value"),
+        (lambda m: m["state"]["idleness"].update(s=[1, H, W, 1]), "shape"),
+        (lambda m: m["state"]["idleness"].update(s=[LIMITS.max_lakes + 1, H, W]), "shape"),
+        (lambda m: m["state"]["idleness"].update(s="1"), "shape"),
+        (lambda m: m["state"].update(idleness=[1]), "malformed"),
+        (lambda m: m["lakes"].pop("d") and m["lakes"].update(x="<i8"), "keys"),
+    ],
+)
+def test_maps_that_only_look_expected_are_rejected(change, expected):
+    """A one-row message, whose shapes hold 1s: True and 1.0 compare equal to them."""
+    assert reason(CODEC.decode_step_batch, edit(CODEC.encode_step_batch(random_batch(rows=1)), change)) == expected
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    key=st.sampled_from(["b", "d", "s"]),
+    value=st.none() | st.booleans() | st.integers(-2, 2**63) | st.floats(allow_nan=False) | st.text(max_size=4)
+    | st.binary(max_size=24) | st.lists(st.integers(0, 8) | st.floats(0, 8) | st.booleans(), max_size=4),
+    rows=st.integers(1, 3),
+)
+def test_fast_array_maps_agree_with_the_full_check(key, value, rows):
+    """_take gives what _array gives (the same array, or the same reason) for maps with one entry changed."""
+    batch = random_batch(rows=rows)
+    fields = CODEC._rows_of(rows)
+    for name, field in (("rewards", fields.rewards), ("terminated", fields.terminated), ("lakes", fields.lakes)):
+        array = np.asarray(getattr(batch, name), dtype=field.dtype)
+        for changed in ({"b": array.tobytes(), "d": field.dtype.str, "s": list(array.shape)} | {key: value},
+                        {"b": array.tobytes(), "d": field.dtype.str, "s": list(array.shape)}):
+            outcomes = []
+            for check in (codec_module._take, lambda v, f: codec_module._array(v, f.name, f.dtype, f.shape)):
+                try:
+                    got = check(changed, field)
+                    outcomes.append((got.dtype, got.shape, got.tobytes(), got.flags.writeable))
+                except DecodeError as error:
+                    outcomes.append(error.reason)
+            assert outcomes[0] == outcomes[1]
+
+
+def test_encoder_takes_non_contiguous_arrays():
+    batch = random_batch()
+    strided = dataclasses.replace(
+        batch, rewards=np.asfortranarray(batch.rewards),
+        state=dataclasses.replace(batch.state, idleness=np.asfortranarray(batch.state.idleness),
+                                  trail=batch.state.trail.copy(order="F")),
+    )
+    assert CODEC.encode_step_batch(strided) == CODEC.encode_step_batch(batch)
+    assert_same(batch, CODEC.decode_step_batch(CODEC.encode_step_batch(strided)))
+
+
+def test_threads_encode_and_decode_at_once():
+    batches = [random_batch(seed, rows=1 + seed % LIMITS.max_lakes) for seed in range(16)]
+    expected = [CODEC.encode_step_batch(batch) for batch in batches]
+
+    def round_trip(i):
+        data = CODEC.encode_step_batch(batches[i])
+        assert_same(batches[i], CODEC.decode_step_batch(data))
+        return data
+
+    with ThreadPoolExecutor(4) as pool:
+        for _ in range(5):
+            assert list(pool.map(round_trip, range(len(batches)))) == expected
+
+
+def _kernels() -> dict:
+    return {name: value for name, value in vars(checks).items() if isinstance(value, numba.core.dispatcher.Dispatcher)}
+
+
+def test_warm_up_compiles_every_check_the_decoders_call():
+    CODEC.warm_up()
+    signatures = {name: list(kernel.signatures) for name, kernel in _kernels().items()}
+    assert len(signatures) == 5 and all(signatures.values())
+    CODEC.decode_step_batch(CODEC.encode_step_batch(random_batch()))
+    CODEC.decode_sample(CODEC.encode_sample(random_sample(), 1))
+    CODEC.decode_priorities(CODEC.encode_priorities(np.arange(3), np.arange(3), np.ones(3)))
+    test_step_batch_value_rejections()
+    test_step_batch_field_rejections(lambda m: m["valid"].update(s=[5, N + 1]), "shape")
+    test_sample_rejections()
+    test_priorities_rejections()
+    assert {name: list(kernel.signatures) for name, kernel in _kernels().items()} == signatures
+
+
+def test_compiled_checks_load_from_the_cache_in_a_fresh_process():
+    CODEC.warm_up()  # compiles, and writes the cache, where this process is the first
+    script = (
+        "import json, numba\n"
+        "from distpatrol.transport import checks\n"
+        "from distpatrol.transport.codec import Codec, Limits\n"
+        "Codec(Limits(n_agents=2, height=3, width=4, trail_length=2)).warm_up()\n"
+        "kernels = [v for v in vars(checks).values() if isinstance(v, numba.core.dispatcher.Dispatcher)]\n"
+        "print(json.dumps([[sum(k.stats.cache_hits.values()), sum(k.stats.cache_misses.values())] for k in kernels]))\n"
+    )
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True)
+    counts = json.loads(result.stdout.strip().splitlines()[-1])
+    assert len(counts) == 5 and all(hits >= 1 and misses == 0 for hits, misses in counts), counts
+
+
+def _bad_cells(m):
+    m["state"]["positions"]["b"] = b"\xff" * len(m["state"]["positions"]["b"])
+
+
+def _bad_lakes(m):
+    m["lakes"]["b"] = m["lakes"]["b"][:8] * (len(m["lakes"]["b"]) // 8)
+
+
+def _bad_actions(m):
+    m["actions"]["b"] = b"\x08" * len(m["actions"]["b"])
+
+
+def _bad_rewards(m):
+    m["rewards"]["b"] = np.full(len(m["rewards"]["b"]) // 4, np.nan, np.float32).tobytes()
+
+
+@pytest.mark.parametrize(
+    ("faults", "expected", "field"),
+    [
+        ((_bad_cells, _bad_rewards), "value", "state.positions"),
+        ((_bad_cells, lambda m: m["lakes"].update(d="<i4")), "value", "state.positions"),
+        ((lambda m: m["state"]["trail"].update(d="<i4"), _bad_lakes), "dtype", "state.trail"),
+        ((_bad_lakes, _bad_actions, lambda m: m["first"].update(s=[9])), "value", "lakes"),
+        ((_bad_actions, lambda m: m["first"].update(s=[9])), "value", "actions"),
+        ((_bad_actions, lambda m: m["actions"].update(d="|u1")), "dtype", "actions"),
+        ((lambda m: m["first"].update(s=[9]), _bad_rewards), "shape", "first"),
+        ((_bad_rewards, lambda m: m["terminated"].update(d="<i8")), "non_finite", "rewards"),
+        ((_bad_rewards, lambda m: m["valid"].update(b=b"\x02" * len(m["valid"]["b"]))), "non_finite", "rewards"),
+        ((lambda m: m["valid"].update(b=b"\x02" * len(m["valid"]["b"])),), "value", "valid"),
+        ((lambda m: m["terminated"].pop("s"), lambda m: m["valid"].update(d="<i8")), "keys", "terminated"),
+    ],
+)
+def test_the_first_fault_in_field_order_gives_the_reason(faults, expected, field):
+    """The arrays' maps are checked before all values at once: a message with faults still names the first."""
+    with pytest.raises(DecodeError, match=f"^{expected}: {field}") as info:
+        CODEC.decode_step_batch(edit(CODEC.encode_step_batch(random_batch()), lambda m: [f(m) for f in faults]))
+    assert info.value.reason == expected
+
+
+def test_a_big_message_leaves_no_big_packer_behind(monkeypatch):
+    monkeypatch.setattr(codec_module, "_PACKER_KEEPS_BYTES", 1000)
+    small, big = CODEC.encode_sample_request(4, 0.5, 1), CODEC.encode_step_batch(random_batch())
+    assert len(small) < 1000 < len(big)
+    assert CODEC.encode_step_batch(random_batch()) == big and not hasattr(codec_module._packers, "packer")
+    assert CODEC.encode_sample_request(4, 0.5, 1) == small and hasattr(codec_module._packers, "packer")
+    assert_same(random_batch(), CODEC.decode_step_batch(CODEC.encode_step_batch(random_batch())))
