@@ -130,3 +130,17 @@ def test_a_smoke_run_trains_and_every_message_is_accounted_for(embedded_ray, tmp
         host, port = target["targets"][0].split(":")
         with pytest.raises(ConnectionRefusedError):
             socket.create_connection((host, int(port)), timeout=2)
+
+
+def test_a_ray_run_resumes_from_its_checkpoint(embedded_ray, tmp_path):
+    first = train_distributed(smoke("train.episodes=4", "train.eval_every=1000"), tmp_path)
+    state = json.loads((first.final_checkpoint / "state.json").read_text())
+    again = train_distributed(smoke("train.episodes=12", "train.eval_every=1000"), tmp_path, resume=first.final_checkpoint)
+    resumed = json.loads((again.final_checkpoint / "state.json").read_text())
+    assert resumed["updates"] > state["updates"] and resumed["counters"]["episodes"] >= 12
+    assert again.episodes[: len(first.episodes)] == first.episodes
+    before = state["counters"]["workers"][0]
+    after = resumed["counters"]["workers"][0]
+    assert after["episodes_started"] > before["episodes_started"]
+    # every lake's episode counter (and so its episode seeds) carries on from the checkpoint
+    assert all(a > b for a, b in zip(after["lake_episodes"], before["lake_episodes"]))
