@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import socket
 import time
-from pathlib import Path
 
 import pytest
 
@@ -28,31 +27,17 @@ def smoke(*overrides: str) -> ExperimentConfig:
 
 
 @pytest.fixture(scope="module")
-def embedded_ray(tmp_path_factory):
+def embedded_ray(tmp_path_factory, ray_processes):
     from distpatrol.launch.ray_backend import start_ray, stop_ray
 
-    before = _ray_processes()
+    before = ray_processes()
     started = start_ray(smoke(), tmp_path_factory.mktemp("ray"))
     yield
     stop_ray(started)
     deadline = time.monotonic() + 15
-    while _ray_processes() - before and time.monotonic() < deadline:
+    while ray_processes() - before and time.monotonic() < deadline:
         time.sleep(0.2)
-    assert not _ray_processes() - before, "Ray processes outlived ray.shutdown()"
-
-
-def _ray_processes() -> set[int]:
-    """PIDs of Ray's own processes (gcs_server, raylet, ray:: workers) on this machine."""
-    found = set()
-    for proc in Path("/proc").iterdir():
-        if proc.name.isdigit():
-            try:
-                cmd = (proc / "cmdline").read_bytes().replace(b"\0", b" ")
-            except OSError:
-                continue
-            if b"gcs_server" in cmd or b"raylet" in cmd or cmd.startswith(b"ray::"):
-                found.add(int(proc.name))
-    return found
+    assert not ray_processes() - before, "Ray processes outlived ray.shutdown()"
 
 
 def _host(role: str, cfg: ExperimentConfig, connect: list[str]):

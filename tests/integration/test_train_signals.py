@@ -9,28 +9,14 @@ import socket
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 
 pytestmark = [pytest.mark.ray, pytest.mark.zenoh, pytest.mark.slow]
 
 
-def _ray_processes() -> set[int]:
-    found = set()
-    for proc in Path("/proc").iterdir():
-        if proc.name.isdigit():
-            try:
-                cmd = (proc / "cmdline").read_bytes().replace(b"\0", b" ")
-            except OSError:
-                continue
-            if b"gcs_server" in cmd or b"raylet" in cmd or cmd.startswith(b"ray::"):
-                found.add(int(proc.name))
-    return found
-
-
-def test_sigterm_checkpoints_and_leaves_nothing_behind(tmp_path):
-    before = _ray_processes()
+def test_sigterm_checkpoints_and_leaves_nothing_behind(tmp_path, ray_processes):
+    before = ray_processes()
     out = tmp_path / "run"
     cmd = [
         sys.executable, "-m", "distpatrol.cli", "train", "--config", "configs/smoke.yaml", "backend=ray",
@@ -56,6 +42,6 @@ def test_sigterm_checkpoints_and_leaves_nothing_behind(tmp_path):
         with pytest.raises(ConnectionRefusedError):
             socket.create_connection((host, int(port)), timeout=2)
     deadline = time.monotonic() + 15
-    while _ray_processes() - before and time.monotonic() < deadline:
+    while ray_processes() - before and time.monotonic() < deadline:
         time.sleep(0.2)
-    assert not _ray_processes() - before
+    assert not ray_processes() - before
