@@ -100,7 +100,8 @@ def train_distributed(
                 counters = roles.learner.call("restore", str(resume))
                 record = resumed_log(out, counters["episodes"])
                 for worker, saved in zip(roles.workers, counters["workers"]):
-                    worker.call("restore", saved)
+                    if saved is not None:  # None: the worker was down at every checkpoint
+                        worker.call("restore", saved)
             driver = open_transport(cfg, listen=endpoints["driver_listen"], connect=endpoints["driver_connect"])
             follower = WeightsFollower(cfg, driver)
             stats = {}
@@ -117,7 +118,7 @@ def train_distributed(
             while not stop.event.is_set():
                 stop.event.wait(t.status_every_s)
                 for worker in roles.workers:
-                    for ep in worker.call("drain_episodes"):
+                    for ep in worker.try_call("drain_episodes", default=[]):
                         record.episodes.append({"episode": len(record.episodes) + 1, **ep})
                 done = len(record.episodes)
                 roles.learner.call("set_episodes", done)
@@ -193,7 +194,10 @@ def _settle(roles: RayRoles, timeout: float = 10.0) -> dict:
 def _poll(roles: RayRoles) -> dict:
     """Every role's stats (a closed worker keeps its last ones)."""
     stats = {"replay": roles.replay.call("stats"), "learner": roles.learner.call("stats")}
-    stats["workers"] = [w.last_stats if w.closed else w.call("stats") for w in roles.workers]
+    for w in roles.workers:  # a worker being restarted keeps its last stats
+        if not w.closed:
+            w.last_stats = w.try_call("stats", default=w.last_stats)
+    stats["workers"] = [w.last_stats for w in roles.workers]
     return stats
 
 
@@ -202,5 +206,12 @@ def _counters(record: TrainLog, roles: RayRoles, stats: dict) -> dict:
     return {
         "episodes": len(record.episodes),
         "env_steps": sum(w["env_steps"] for w in stats["workers"]),
-        "workers": [w.saved_counters if w.closed else w.call("counters") for w in roles.workers],
+        "workers": [w.saved_counters if w.closed else _fetch_counters(w) for w in roles.workers],
     }
+
+
+def _fetch_counters(worker) -> dict | None:
+    """A worker's counters, or its last known ones while it is being restarted (None: never known)."""
+    worker.saved_counters = worker.try_call("counters", default=worker.saved_counters)
+    return worker.saved_counters
+

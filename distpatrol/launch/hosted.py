@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 
@@ -83,7 +84,7 @@ class HostedRole:
             raise ValueError(f"{self.name} has no remote method {method!r}; allowed: {', '.join(CALLS[self.name])}")
         result = getattr(self, method)() if method == "connect" else getattr(self.role, method)(*args)
         if method == "stats":
-            result = {**result, "cpu_s": time.process_time()}
+            result = {**result, "cpu_s": time.process_time(), "pid": os.getpid()}
         return result
 
     def close(self) -> None:

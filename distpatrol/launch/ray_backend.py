@@ -8,16 +8,16 @@ import secrets
 from dataclasses import dataclass
 from pathlib import Path
 
-import ray
-from ray.util.placement_group import placement_group, remove_placement_group
-from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy
+# Ray reads this when it is imported: with it, every socket of an embedded Ray stays on 127.0.0.1
+# (MACHINE_FACTS §Ray). Set it to 1 beforehand to let a driver advertise a node address instead.
+os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
 
-from distpatrol.config.load import parse_config
-from distpatrol.config.schema import ExperimentConfig
+import ray  # noqa: E402
+from ray.util.placement_group import placement_group, remove_placement_group  # noqa: E402
+from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy  # noqa: E402
 
-#: Environment of every embedded-Ray process: every Ray socket on loopback (MACHINE_FACTS §Ray).
-LOOPBACK_ENV = {"RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0"}
-
+from distpatrol.config.load import parse_config  # noqa: E402
+from distpatrol.config.schema import ExperimentConfig  # noqa: E402
 
 def start_ray(cfg: ExperimentConfig, run_dir: Path) -> bool:
     """Join the cluster at ray.address, or start an embedded Ray; returns whether this call started it.
@@ -32,7 +32,6 @@ def start_ray(cfg: ExperimentConfig, run_dir: Path) -> bool:
     if r.address:
         ray.init(address=r.address, include_dashboard=False, log_to_driver=False)
         return False
-    os.environ.update(LOOPBACK_ENV)
     token_file = run_dir / "ray_auth_token"
     if not os.environ.get("RAY_AUTH_TOKEN"):
         run_dir.mkdir(parents=True, exist_ok=True)
@@ -99,6 +98,13 @@ class RemoteRole:
     def call(self, method: str, *args, timeout: float = 30.0):
         """Call a role method and wait for its JSON result."""
         return json.loads(ray.get(self.handle.call.remote(method, json.dumps(args)), timeout=timeout))
+
+    def try_call(self, method: str, *args, default=None, timeout: float = 30.0):
+        """Like `call`, but `default` while the actor is down (crashed, or being restarted by Ray)."""
+        try:
+            return self.call(method, *args, timeout=timeout)
+        except (ray.exceptions.RayActorError, ray.exceptions.ActorUnavailableError, ray.exceptions.GetTimeoutError):
+            return default
 
     def close(self, timeout: float = 30.0) -> None:
         """Keep the role's last stats (and a worker's counters), then stop its loop and close it."""

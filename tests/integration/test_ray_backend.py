@@ -27,11 +27,13 @@ def smoke(*overrides: str) -> ExperimentConfig:
 
 
 @pytest.fixture(scope="module")
-def embedded_ray(tmp_path_factory, ray_processes):
+def embedded_ray(tmp_path_factory, ray_processes, non_loopback_listeners):
     from distpatrol.launch.ray_backend import start_ray, stop_ray
 
-    before = ray_processes()
+    before, exposed = ray_processes(), non_loopback_listeners()
     started = start_ray(smoke(), tmp_path_factory.mktemp("ray"))
+    ray.get(ray.remote(lambda: 0).options(num_cpus=0.01).remote())  # the node and a worker process are up
+    assert non_loopback_listeners() <= exposed, "the embedded Ray listens beyond 127.0.0.1"
     yield
     stop_ray(started)
     deadline = time.monotonic() + 15
@@ -129,3 +131,26 @@ def test_a_ray_run_resumes_from_its_checkpoint(embedded_ray, tmp_path):
     assert after["episodes_started"] > before["episodes_started"]
     # every lake's episode counter (and so its episode seeds) carries on from the checkpoint
     assert all(a > b for a, b in zip(after["lake_episodes"], before["lake_episodes"]))
+
+
+def test_a_killed_worker_is_restarted_and_its_stream_goes_on(embedded_ray, tmp_path):
+    import io
+    import os
+    import signal
+
+    killed: list[int] = []
+
+    def kill_worker_once(stats, elapsed):
+        if not killed:
+            killed.append(stats["workers"][0]["pid"])
+            os.kill(killed[0], signal.SIGKILL)
+
+    log = io.StringIO()
+    cfg = smoke("train.workers=2", "train.episodes=200", "train.eval_every=1000", "metrics.enabled=false")
+    record = train_distributed(cfg, tmp_path, log=log, on_status=kill_worker_once)
+    assert killed and "worker 0 crashed and was restarted (1)" in log.getvalue()
+    roles = json.loads((tmp_path / "train_log.json").read_text())["roles"]
+    restarted = roles["workers"][0]
+    assert restarted["pid"] != killed[0] and restarted["messages_sent"] > 0
+    assert roles["replay"]["gaps"] == 0 and roles["replay"]["dropped"] == {}
+    assert len(record.episodes) >= cfg.train.episodes
