@@ -104,7 +104,6 @@ def train_distributed(
                         worker.call("restore", saved)
             driver = open_transport(cfg, listen=endpoints["driver_listen"], connect=endpoints["driver_connect"])
             follower = WeightsFollower(cfg, driver)
-            stats = {}
             if cfg.metrics.enabled:
                 metrics = MetricsServer("driver", "0", lambda: stats.get("driver", {}), host=cfg.metrics.host, port=cfg.metrics.port)
                 infos = [roles.replay_info, roles.learner_info, *roles.worker_info]
