@@ -72,6 +72,16 @@ def within(values, low, high):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
+def spans_within(values, spans, low, high):  # pragma: no cover - compiled
+    """Whether low <= values[i] <= high for every i in the [start, stop) rows of `spans` ((S, 2) int64)."""
+    for s in range(spans.shape[0]):
+        for i in range(spans[s, 0], spans[s, 1]):
+            if values[i] < low or values[i] > high:
+                return False
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
 def distinct_below(values, high):  # pragma: no cover - compiled
     """Whether the values of a 1-d integer array are distinct and in [0, high)."""
     ordered = np.sort(values)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
+import operator
 import threading
 from dataclasses import dataclass, field
 
@@ -156,6 +157,7 @@ class Codec:
             "trail": (_I16, (n, t, 2)),
         }
         self._rows: dict[int, _Rows] = {}
+        self._layouts: dict[int, _StepLayout] = {}
 
     def warm_up(self) -> None:
         """Load the decoders' compiled checks now, so that the first message served does not wait for them.
@@ -191,7 +193,19 @@ class Codec:
 
     # ------------------------------------------------------------------ step batches
     def encode_step_batch(self, batch: StepBatch) -> bytes:
-        """A worker's StepBatch."""
+        """A worker's StepBatch, in the canonical layout of its row count (`_StepLayout`) where its arrays fit one."""
+        rows = len(batch.lakes)
+        if 1 <= rows <= self.limits.max_lakes:
+            layout = self._step_layout(rows)
+            state = batch.state
+            arrays = (
+                batch.lakes, batch.first, state.idleness, state.estimate, state.positions, state.active, state.trail,
+                batch.actions, batch.rewards, batch.terminated, batch.valid,
+            )
+            pieces = layout.pieces(arrays)
+            if pieces is not None:
+                pieces.append(_pack_ints(int(batch.worker), int(batch.seq), int(batch.version)))
+                return b"".join(pieces)
         return _pack(
             "step_batch", worker=int(batch.worker), seq=int(batch.seq), version=int(batch.version),
             lakes=_wire("lakes", batch.lakes, _I64), first=_wire("first", batch.first, _BOOL),
@@ -201,7 +215,23 @@ class Codec:
         )
 
     def decode_step_batch(self, data: bytes) -> StepBatch:
-        """A StepBatch of 1..max_lakes distinct lakes in [0, max_lakes), or DecodeError."""
+        """A StepBatch of 1..max_lakes distinct lakes in [0, max_lakes), or DecodeError.
+
+        A message in the canonical layout (what `encode_step_batch` writes) is read in place
+        (`_StepLayout.read`); any other goes through msgpack and the checks field by field, which
+        also name the fault of a message that the in-place read refused.
+        """
+        lim = self.limits
+        if type(data) is bytes and len(data) <= lim.max_message_bytes:
+            rows = _peek_rows(data)
+            if rows is not None and 1 <= rows <= lim.max_lakes:
+                batch = self._step_layout(rows).read(data, lim)
+                if batch is not None:
+                    return batch
+        return self._unpack_step_batch(data)
+
+    def _unpack_step_batch(self, data: bytes) -> StepBatch:
+        """`decode_step_batch` through msgpack, for a message in any key order (and every refused one)."""
         lim = self.limits
         msg = _unpack(data, "step_batch", _STEP_KEYS, lim.max_message_bytes)
         worker, seq, version = _int(msg, "worker"), _int(msg, "seq"), _int(msg, "version")
@@ -371,6 +401,17 @@ class Codec:
             field_name = "positions" if fault == checks.POSITIONS else "trail"
             raise DecodeError("value", f"{name}.{field_name}: cells off the {height}x{width} map")
 
+    def _step_layout(self, rows: int) -> _StepLayout:
+        """The canonical layout of StepBatches of `rows` lakes (cached like `_rows_of`)."""
+        layout = self._layouts.get(rows)
+        if layout is None:
+            fields = self._rows_of(rows)
+            layout = _StepLayout(fields.lakes, fields.first, *fields.states["state"], fields.actions, fields.rewards,
+                                 fields.terminated, fields.valid)
+            if len(self._layouts) < _CACHED_ROW_COUNTS:
+                self._layouts[rows] = layout
+        return layout
+
     def _rows_of(self, rows: int) -> _Rows:
         """The expected array maps of messages with `rows` rows (cached for a few row counts)."""
         fields = self._rows.get(rows)
@@ -420,6 +461,148 @@ class _Rows:
         self.discount, self.version = _Field("discount", _F32, (rows,)), _Field("version", _I64, (rows,))
         # Priorities (and index, generation)
         self.priorities = _Field("priorities", _F64, (rows,))
+
+
+class _StepLayout:
+    """The bytes of a StepBatch message of one row count as `encode_step_batch` writes them: constants around data.
+
+    The top-level map holds the arrays in field order (the state's in a nested map), each as
+    `{"s": shape, "d": dtype, "b": data}`, then worker, seq and version. Every array's data thus
+    starts at an offset fixed by the row count, and so does each constant piece between them (keys,
+    dtypes, shapes, bin headers: a few hundred bytes). `read` compares those pieces and views the
+    arrays in place, with no msgpack pass over the data; the bytes are what msgpack would write for
+    the same map (a test pins that), so the generic decoder accepts them too.
+    """
+
+    __slots__ = ("fields", "consts", "end", "bool_spans", "record", "arrays", "multibyte")
+
+    def __init__(self, *fields: _Field):
+        self.fields = fields
+        self.consts: list[tuple[bytes, int]] = []
+        """(piece, offset) of the constant bytes before each array's data."""
+        holes, piece, at = [], bytearray(_STEP_HEAD), 0
+        for spec in fields:
+            key = spec.name.rsplit(".", 1)[-1]
+            if spec.name == "state.idleness":
+                piece += msgpack.packb("state") + b"\x85"
+            piece += b"".join(msgpack.packb(x) for x in (key, {"s": spec.dims, "d": spec.dtype_str, "b": b""}))
+            piece = piece[: -len(_EMPTY_BIN)] + _bin_header(spec.nbytes)  # the empty bin, replaced by the real one's header
+            self.consts.append((bytes(piece), at))
+            at += len(piece)
+            holes.append(at)
+            at += spec.nbytes
+            piece = bytearray()
+        self.end = at
+        """Where worker, seq and version start."""
+        self.bool_spans = np.array(
+            [(hole, hole + f.nbytes) for f, hole in zip(fields, holes) if f.boolean], dtype=np.int64
+        )
+        names = [f"f{i}" for i in range(len(fields))]
+        self.record = np.dtype({
+            "names": names, "formats": [(f.dtype, f.shape) for f in fields], "offsets": holes, "itemsize": at,
+        })
+        """Every array of the message as a field of one record over its bytes: one view gives them all."""
+        self.arrays = operator.itemgetter(*names)
+        self.multibyte = tuple(i for i, f in enumerate(fields) if f.dtype.itemsize > 1)
+        """The fields whose views may be unaligned."""
+
+    def pieces(self, arrays) -> list | None:
+        """The message up to its ints, as pieces to join; None when an array's shape is not this layout's."""
+        out = []
+        for (const, _), spec, values in zip(self.consts, self.fields, arrays):
+            array = _wire_array(spec.name, values, spec.dtype)
+            if array.shape != spec.shape:
+                return None
+            out += (const, array.data if array.flags.c_contiguous else array.tobytes())
+        return out
+
+    def read(self, data: bytes, limits: Limits) -> StepBatch | None:
+        """The StepBatch in `data` if it is in this layout and its values pass the checks, else None."""
+        if len(data) <= self.end:
+            return None
+        for const, at in self.consts:
+            if not data.startswith(const, at):
+                return None
+        ints = _read_ints(data, self.end)
+        if ints is None:
+            return None
+        if not checks.spans_within(_ndarray((len(data),), _U8, data), self.bool_spans, 0, 1):
+            return None
+        arrays = list(self.arrays(_ndarray((), self.record, data)))
+        for i in self.multibyte:
+            if not arrays[i].flags.aligned:  # as compiled code expects: no second signature for unaligned views
+                arrays[i] = arrays[i].copy()
+                arrays[i].flags.writeable = False
+        lakes, first, idleness, estimate, positions, active, trail, actions, rewards, terminated, valid = arrays
+        if checks.step_batch_fault(
+            positions, trail, limits.height, limits.width, lakes, limits.max_lakes, actions, rewards
+        ) != checks.OK:
+            return None
+        state = StepState(idleness, estimate, positions, active, trail)
+        return StepBatch(*ints, lakes, first, state, actions, rewards, terminated, valid)
+
+
+#: A StepBatch message's first bytes: a map of 12 entries, the schema version and the kind.
+_STEP_HEAD = b"\x8c" + b"".join(msgpack.packb(x) for x in ("v", SCHEMA_VERSION, "k", "step_batch"))
+#: Where the row count sits in a canonical StepBatch: in the first array's shape, [rows].
+_ROWS_AT = len(_STEP_HEAD) + len(msgpack.packb("lakes") + b"\x83" + msgpack.packb("s")) + 1
+#: The keys of the ints that end a canonical StepBatch.
+_INT_KEYS = tuple(msgpack.packb(key) for key in ("worker", "seq", "version"))
+#: Bytes after a msgpack unsigned-int tag.
+_UINT_BYTES = {0xCC: 1, 0xCD: 2, 0xCE: 4, 0xCF: 8}
+
+
+_EMPTY_BIN = msgpack.packb(b"")
+
+
+def _bin_header(nbytes: int) -> bytes:
+    """msgpack's header of a bin of `nbytes` bytes."""
+    return msgpack.packb(bytes(nbytes))[:-nbytes] if nbytes else _EMPTY_BIN
+
+
+def _peek_rows(data: bytes) -> int | None:
+    """The row count of a canonical StepBatch, read off its first array's shape; None where there is no such count."""
+    if len(data) < _ROWS_AT + 3 or data[_ROWS_AT - 1] != 0x91:  # a list of one
+        return None
+    tag = data[_ROWS_AT]
+    if tag < 0x80:
+        return tag
+    if tag == 0xCC:
+        return data[_ROWS_AT + 1]
+    if tag == 0xCD:
+        return int.from_bytes(data[_ROWS_AT + 1 : _ROWS_AT + 3], "big")
+    return None
+
+
+def _pack_ints(worker: int, seq: int, version: int) -> bytes:
+    """The end of a canonical StepBatch: its three ints with their keys."""
+    key_worker, key_seq, key_version = _INT_KEYS
+    return b"".join((key_worker, msgpack.packb(worker), key_seq, msgpack.packb(seq), key_version, msgpack.packb(version)))
+
+
+def _read_ints(data: bytes, at: int) -> tuple[int, int, int] | None:
+    """The three ints that end a canonical StepBatch at `at`, each in [0, 2**63); None otherwise."""
+    values = []
+    for key in _INT_KEYS:
+        if not data.startswith(key, at):
+            return None
+        at += len(key)
+        if at >= len(data):
+            return None
+        tag = data[at]
+        if tag < 0x80:
+            values.append(tag)
+            at += 1
+            continue
+        size = _UINT_BYTES.get(tag)
+        if size is None:
+            return None
+        value = int.from_bytes(data[at + 1 : at + 1 + size], "big")
+        if at + 1 + size > len(data) or value > _INT64_MAX:
+            return None
+        values.append(value)
+        at += 1 + size
+    return tuple(values) if at == len(data) else None
 
 
 def _take(value, field: _Field) -> np.ndarray:
@@ -479,14 +662,20 @@ def _wire(name: str, values, dtype: np.dtype) -> dict:
 
     Contiguous arrays travel as memoryviews: msgpack copies them once, into the message.
     """
+    array = _wire_array(name, values, dtype)
+    data = array.data
+    return {"b": data if data.c_contiguous else array.tobytes(), "d": _DTYPE_STR[dtype], "s": list(array.shape)}
+
+
+def _wire_array(name: str, values, dtype: np.dtype) -> np.ndarray:
+    """`values` as an array of the wire dtype; ValueError when integer or bool values do not fit it."""
     array = values if type(values) is np.ndarray else np.asarray(values)
     if array.dtype != dtype:
         cast = array.astype(dtype)
         if dtype.kind != "f" and not np.array_equal(cast, array):
             raise ValueError(f"{name}: values do not fit {dtype}")
         array = cast
-    data = array.data
-    return {"b": data if data.c_contiguous else array.tobytes(), "d": _DTYPE_STR[dtype], "s": list(array.shape)}
+    return array
 
 
 def _unpack(data: bytes, kind: str, keys: frozenset, max_bytes: int) -> dict:

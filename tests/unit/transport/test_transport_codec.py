@@ -504,7 +504,7 @@ def _kernels() -> dict:
 def test_warm_up_compiles_every_check_the_decoders_call():
     CODEC.warm_up()
     signatures = {name: list(kernel.signatures) for name, kernel in _kernels().items()}
-    assert len(signatures) == 5 and all(signatures.values())
+    assert len(signatures) == 6 and all(signatures.values())
     CODEC.decode_step_batch(CODEC.encode_step_batch(random_batch()))
     CODEC.decode_sample(CODEC.encode_sample(random_sample(), 1))
     CODEC.decode_priorities(CODEC.encode_priorities(np.arange(3), np.arange(3), np.ones(3)))
@@ -527,7 +527,7 @@ def test_compiled_checks_load_from_the_cache_in_a_fresh_process():
     )
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True)
     counts = json.loads(result.stdout.strip().splitlines()[-1])
-    assert len(counts) == 5 and all(hits >= 1 and misses == 0 for hits, misses in counts), counts
+    assert len(counts) == 6 and all(hits >= 1 and misses == 0 for hits, misses in counts), counts
 
 
 def _bad_cells(m):
@@ -571,8 +571,103 @@ def test_the_first_fault_in_field_order_gives_the_reason(faults, expected, field
 
 def test_a_big_message_leaves_no_big_packer_behind(monkeypatch):
     monkeypatch.setattr(codec_module, "_PACKER_KEEPS_BYTES", 1000)
-    small, big = CODEC.encode_sample_request(4, 0.5, 1), CODEC.encode_step_batch(random_batch())
+    small, big = CODEC.encode_sample_request(4, 0.5, 1), CODEC.encode_sample(random_sample(), 1)
     assert len(small) < 1000 < len(big)
-    assert CODEC.encode_step_batch(random_batch()) == big and not hasattr(codec_module._packers, "packer")
+    assert CODEC.encode_sample(random_sample(), 1) == big and not hasattr(codec_module._packers, "packer")
     assert CODEC.encode_sample_request(4, 0.5, 1) == small and hasattr(codec_module._packers, "packer")
-    assert_same(random_batch(), CODEC.decode_step_batch(CODEC.encode_step_batch(random_batch())))
+    assert_same(random_sample(), CODEC.decode_sample(CODEC.encode_sample(random_sample(), 1))[1])
+
+
+# ---------------------------------------------------------------------------------------------- in-place read
+def _same_outcome(data: bytes) -> None:
+    """decode_step_batch (in place where it can) and the msgpack path raise the same reason or agree on the batch."""
+    try:
+        expected = CODEC._unpack_step_batch(data)
+    except DecodeError as error:
+        assert reason(CODEC.decode_step_batch, data) == error.reason
+    else:
+        assert_same(expected, CODEC.decode_step_batch(data))
+
+
+@pytest.mark.parametrize("rows", [1, 2, 5, 8])
+def test_step_batches_are_written_canonically_and_read_in_place(rows):
+    data = CODEC.encode_step_batch(random_batch(rows=rows))
+    assert msgpack.packb(msgpack.unpackb(data)) == data  # what msgpack writes for the same map
+    assert CODEC._step_layout(rows).read(data, LIMITS) is not None
+    assert_same(CODEC._unpack_step_batch(data), CODEC.decode_step_batch(data))
+
+
+def test_a_step_batch_in_another_key_order_decodes_the_same():
+    data = CODEC.encode_step_batch(random_batch())
+    reordered = msgpack.packb(dict(reversed(msgpack.unpackb(data).items())))
+    assert reordered != data
+    assert_same(CODEC.decode_step_batch(data), CODEC.decode_step_batch(reordered))
+
+
+def test_in_place_views_are_aligned_and_read_only():
+    decoded = CODEC.decode_step_batch(CODEC.encode_step_batch(random_batch()))
+    for array in (decoded.lakes, decoded.rewards, decoded.state.positions, decoded.state.trail):
+        assert array.flags.aligned and not array.flags.writeable
+    assert CODEC._step_layout(5).record.fields["f0"][1] % 8  # lakes sit unaligned in the message: copied
+
+
+@pytest.mark.parametrize("worker, seq, version", [(0, 0, 0), (127, 128, 2**16), (2**32, 2**40, 2**63 - 1)])
+def test_ints_of_every_width_round_trip(worker, seq, version):
+    batch = dataclasses.replace(random_batch(), worker=worker, seq=seq, version=version)
+    assert_same(batch, CODEC.decode_step_batch(CODEC.encode_step_batch(batch)))
+
+
+@pytest.mark.parametrize("field, value", [("worker", 2**63), ("seq", -1), ("version", 2**64 - 1)])
+def test_ints_out_of_range_are_refused_as_the_msgpack_path_refuses_them(field, value):
+    data = CODEC.encode_step_batch(dataclasses.replace(random_batch(), **{field: value}))
+    assert reason(CODEC.decode_step_batch, data) == "value"
+    _same_outcome(data)
+
+
+@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    rows=st.integers(1, 8),
+    edits=st.lists(st.tuples(st.integers(0, 2**20), st.integers(0, 255), st.sampled_from(["set", "insert", "delete"])),
+                   min_size=1, max_size=3),
+    in_header=st.booleans(),
+    cut=st.one_of(st.none(), st.integers(0, 2**20)),
+)
+def test_mutated_step_batches_get_the_msgpack_paths_outcome(rows, edits, in_header, cut):
+    data = bytearray(CODEC.encode_step_batch(random_batch(seed=rows, rows=rows)))
+    layout = CODEC._step_layout(rows)
+    # Most bytes are array data: aim half the edits at the constant pieces and the ints, where the layout lives.
+    targets = [at + i for piece, at in layout.consts for i in range(len(piece))] + list(range(layout.end, len(data)))
+    for position, value, op in edits:
+        i = targets[position % len(targets)] if in_header else position % (len(data) + 1)
+        if op == "insert":
+            data.insert(i, value)
+        elif i < len(data):
+            if op == "set":
+                data[i] = value
+            else:
+                del data[i]
+    if cut is not None:
+        data = data[: cut % (len(data) + 1)]
+    _same_outcome(bytes(data))
+
+
+@pytest.mark.parametrize("field, byte, value", [
+    (1, 0, 2),  # first: a bool byte that is not 0 or 1
+    (0, 0, 9),  # lakes: an index past max_lakes (8)
+    (7, 0, 9),  # actions: past 7
+    (4, 1, 0x7F),  # positions: the high byte of a row, off the map
+])
+def test_bad_values_inside_the_data_are_refused_with_the_msgpack_paths_reason(field, byte, value):
+    data = bytearray(CODEC.encode_step_batch(random_batch()))
+    data[CODEC._step_layout(5).record.fields[f"f{field}"][1] + byte] = value
+    assert reason(CODEC.decode_step_batch, bytes(data)) == "value"
+    _same_outcome(bytes(data))
+
+
+def test_nan_rewards_inside_the_data_are_refused():
+    batch = random_batch()
+    rewards = batch.rewards.copy()
+    rewards[1, 2] = np.nan
+    data = CODEC.encode_step_batch(dataclasses.replace(batch, rewards=rewards))
+    assert CODEC._step_layout(5).read(data, LIMITS) is None
+    assert reason(CODEC.decode_step_batch, data) == "non_finite"
