@@ -1,0 +1,60 @@
+"""VAE-UNet weights as safetensors files, with the width and training facts in the header."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+from safetensors import SafetensorError, safe_open
+from safetensors.torch import save_file
+
+from distpatrol.models.vae_unet import VAEUNet
+
+#: Marks a distpatrol VAE-UNet file (and its layout version) in the safetensors header.
+FORMAT = "distpatrol-vae-unet/1"
+
+
+def save_vae(model: VAEUNet, path: Path, *, info: dict | None = None) -> Path:
+    """Write `model` with its width and `info` (JSON-serialisable facts: benchmark, map, epochs, losses).
+
+    Written to a temporary file and renamed, so a reader never sees half a file.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    meta = {"format": FORMAT, "width": str(model.width), "info": json.dumps(info or {})}
+    tmp = path.with_name(path.name + ".tmp")
+    save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, str(tmp), metadata=meta)
+    tmp.replace(path)
+    return path
+
+
+def load_vae(path: Path, device: str | torch.device = "cpu") -> tuple[VAEUNet, dict]:
+    """The model in a file written by `save_vae`, in eval mode, with its `info`.
+
+    Raises:
+        FileNotFoundError: no file at `path`.
+        ValueError: not a VAE-UNet file, or weights that do not fit its width (the message names the key).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no VAE-UNet weights at {path}")
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            meta = dict(f.metadata() or {})
+            tensors = {k: f.get_tensor(k) for k in f.keys()}
+    except SafetensorError as exc:
+        raise ValueError(f"{path}: not a safetensors file ({exc})") from exc
+    if meta.get("format") != FORMAT:
+        raise ValueError(f"{path}: not a distpatrol VAE-UNet file (format {meta.get('format')!r}, expected {FORMAT!r})")
+    model = VAEUNet(width=int(meta["width"]))
+    expected = model.state_dict()
+    for key in sorted(expected.keys() | tensors.keys()):
+        if key not in tensors:
+            raise ValueError(f"{path}: missing tensor {key!r}")
+        if key not in expected:
+            raise ValueError(f"{path}: unexpected tensor {key!r}")
+        if tensors[key].shape != expected[key].shape:
+            raise ValueError(f"{path}: {key!r} has shape {tuple(tensors[key].shape)}, expected {tuple(expected[key].shape)}")
+    model.load_state_dict(tensors)
+    return model.to(device).eval(), json.loads(meta["info"])

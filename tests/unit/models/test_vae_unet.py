@@ -1,0 +1,109 @@
+"""The VAE-UNet: shapes on odd maps, range and land, prior sampling, and the estimator's bookkeeping."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from distpatrol.maps import random_lake
+from distpatrol.models.registry import make_estimator
+from distpatrol.models.vae_unet import WIDTHS, Gaussian, VAEUNet, VAEUNetEstimator
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def test_estimator_output_on_a_57_by_60_lake():
+    torch.manual_seed(0)
+    lake = random_lake(0, (57, 60))
+    est = make_estimator("vae_unet", lake.mask, 3, model=VAEUNet(width=4))
+    cells = lake.water_cells[:5]
+    est.update(np.tile(cells[:, 0], (3, 1)), np.tile(cells[:, 1], (3, 1)), np.full((3, 5), 0.7), np.ones((3, 5), bool))
+    out = est.predict()
+    assert isinstance(est, VAEUNetEstimator)
+    assert out.shape == (3, 57, 60) and out.dtype == np.float32
+    assert out.min() >= 0.0 and out.max() <= 1.0 and out[:, lake.mask].min() > 0.0
+    assert np.all(out[:, ~lake.mask] == 0.0)
+
+
+@pytest.mark.parametrize("shape", [(17, 23), (32, 48), (57, 60)])
+def test_any_map_size_is_padded_and_cropped_back(shape):
+    net = VAEUNet(width=4)
+    obs, truth = torch.rand(2, 2, *shape), torch.rand(2, *shape)
+    assert net.features(obs).shape == (2, 4, *shape)
+    out = net(obs, truth)
+    assert out.prediction.shape == (2, *shape)
+    assert out.prior.mu.shape == out.posterior.logvar.shape == (2, 4)
+
+
+def test_paper_width_matches_the_authors_parameter_count():
+    net = VAEUNet(width=WIDTHS["paper"])
+    unet = sum(p.numel() for n, p in net.named_parameters() if not n.startswith(("prior_net", "posterior_net")))
+    assert unet == pytest.approx(7.76e6, rel=0.005)  # spec §4.4: about 7.76 M for the UNet
+
+
+def test_posterior_sees_the_ground_truth_and_the_prior_does_not():
+    torch.manual_seed(1)
+    net = VAEUNet(width=4).eval()
+    obs = torch.rand(2, 2, 20, 24)
+    a, b = net.posterior(obs, torch.zeros(2, 20, 24)), net.posterior(obs, torch.ones(2, 20, 24))
+    assert not torch.allclose(a.mu, b.mu)
+    prior_a, prior_b = net(obs, torch.zeros(2, 20, 24)).prior, net(obs, torch.ones(2, 20, 24)).prior
+    torch.testing.assert_close(prior_a.mu, prior_b.mu)
+
+
+def test_noise_has_the_per_channel_mean_and_std():
+    g = Gaussian(torch.tensor([[0.5, -1.0]]), torch.tensor([[float(np.log(0.04)), 0.0]]))
+    z = g.sample(300, 300, torch.Generator().manual_seed(0))
+    torch.testing.assert_close(z.mean(dim=(0, 2, 3)), torch.tensor([0.5, -1.0]), atol=0.01, rtol=0)
+    torch.testing.assert_close(z.std(dim=(0, 2, 3)), torch.tensor([0.2, 1.0]), atol=0.01, rtol=0)
+
+
+def test_imagine_std_is_zero_for_one_sample_and_positive_for_several():
+    torch.manual_seed(2)
+    net = VAEUNet(width=4).eval()
+    obs = torch.rand(1, 2, 16, 16)
+    with torch.inference_mode():
+        _, std1 = net.imagine(obs, samples=1)
+        mean4, std4 = net.imagine(obs, samples=4, generator=torch.Generator().manual_seed(0))
+    assert std1.abs().max() == 0.0 and std4.min() > 0.0 and mean4.shape == (1, 16, 16)
+
+
+def test_estimator_keeps_latest_samples_and_visit_mask_and_reset_forgets():
+    mask = np.ones((16, 16), bool)
+    mask[0, :] = False
+    est = VAEUNetEstimator(VAEUNet(width=4), mask, 2)
+    est.update(np.array([[3, 3, 0], [5, 5, 5]]), np.array([[4, 4, 2], [6, 6, 6]]),
+               np.array([[0.9, 0.2, 0.5], [0.1, 0.3, 0.4]]), np.array([[True, True, True], [True, False, True]]))
+    obs = est.observation()
+    assert obs.shape == (2, 2, 16, 16) and obs.dtype == np.float32
+    assert obs[0, 1, 3, 4] == np.float32(0.2) and obs[1, 1, 5, 6] == np.float32(0.4)  # the latest wins
+    assert obs[0, 0].sum() == 1.0 and obs[0, 0, 0, 2] == 0.0  # the land sample (0, 2) is ignored
+    est.reset(np.array([1]))
+    obs = est.observation()
+    assert obs[1].max() == 0.0 and obs[0, 0, 3, 4] == 1.0
+
+
+def test_predict_is_cached_seeded_and_restores_the_training_mode():
+    lake = random_lake(1, (20, 20))
+    net = VAEUNet(width=4)
+    est_a, est_b = VAEUNetEstimator(net, lake.mask, 1, seed=5), VAEUNetEstimator(net, lake.mask, 1, seed=5)
+    cell = lake.water_cells[:1]
+    for est in (est_a, est_b):
+        est.update(cell[None, :, 0], cell[None, :, 1], np.array([[0.8]]), np.ones((1, 1), bool))
+    first = est_a.predict()
+    assert est_a.predict() is first and net.training  # the second call reuses the map; mode restored
+    np.testing.assert_array_equal(first, est_b.predict())  # same seed, same draw
+    est_a.update(cell[None, :, 0], cell[None, :, 1], np.array([[0.8]]), np.ones((1, 1), bool))
+    assert not np.array_equal(est_a.predict(), first)  # a new update draws new noise
+
+
+def test_registry_needs_a_model_for_vae():
+    with pytest.raises(ValueError, match="model="):
+        make_estimator("vae_unet", np.ones((4, 4), bool), 1)
