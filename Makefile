@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed-$(shell cksum < pyproject.toml | cut -d' ' -f1)
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet torch==2.13.0
-	$(BIN)/pip install --quiet -e '.[test,baselines,bench]'
+	$(BIN)/pip install --quiet -e '.[test,baselines,bench,tune]'
 	rm -f $(VENV)/.installed-*
 	touch $@
 
