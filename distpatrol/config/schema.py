@@ -58,10 +58,16 @@ class EnvConfig:
     """Minimum distance in cells between random start cells (raised to d_safe when smaller)."""
     start_lattice: bool = True
     """Draw random starts on one lattice of spacing movement_length (the graph G of the paper), so every agent reaches the same cells by whole moves."""
-    estimator: str = param("myopic", choices=("myopic",))
-    """Importance model omega-hat fed by the samples (the paper's Myopic model; more arrive with distpatrol.models)."""
+    estimator: str = param("myopic", choices=("myopic", "rknn", "gp", "vae_unet"))
+    """Importance model omega-hat fed by the samples: Myopic, radial kNN, Gaussian process or a trained VAE-UNet (paper §4.7, §5.2)."""
     estimator_radius: float = param(2.0, ge=0.0)
     """Myopic radius in cells: every water cell whose truncated distance to a sample is <= radius takes its value."""
+    knn_radius: float = param(3.0, gt=0.0)
+    """Radial kNN: samples within this many cells vote, weighted by inverse distance (the authors': 3)."""
+    estimator_weights: str = ""
+    """VAE-UNet weights (a file written by `distpatrol vae train`); required by estimator vae_unet."""
+    vae_samples: int = param(1, ge=1, le=64)
+    """VAE-UNet: prior samples averaged per prediction (the authors': 1)."""
     measurement_noise: float = param(0.0, ge=0.0)
     """Standard deviation of Gaussian noise added to each measurement (clipped to [0, 1])."""
 
@@ -74,6 +80,8 @@ class EnvConfig:
             )
         if self.idleness_start > self.w_max:
             raise Invalid("idleness_start", f"must not exceed w_max = {self.w_max}, got {self.idleness_start}")
+        if self.estimator == "vae_unet" and not self.estimator_weights:
+            raise Invalid("estimator_weights", "estimator vae_unet needs the file of a trained VAE-UNet")
 
 
 @dataclass(frozen=True)
@@ -288,6 +296,38 @@ class SimulateConfig:
 
 
 @dataclass(frozen=True)
+class VAEConfig:
+    """The VAE-UNet importance model: its dataset, training and tuning (paper §4.7, §5.2, Table 3)."""
+
+    width: int = param(16, ge=2, le=64)
+    """Base width of the UNet (levels of width .. 16 x width channels; the paper's 32)."""
+    snapshots: int = param(10, ge=1, le=1000)
+    """Dataset: snapshots of (visit mask, sample map) per ground truth, evenly spread over the mission."""
+    mission_steps: int = param(100, ge=1)
+    """Dataset: fleet steps of each mission (the authors' 101)."""
+    dataset_agents: int = param(4, ge=1, le=64)
+    """Dataset: NRPP vehicles sampling each ground truth (paper §5.2: 4)."""
+    epochs: int = param(50, ge=1)
+    """Training epochs (paper §5.2: 50)."""
+    batch_size: int = param(64, ge=1)
+    """Training batch (paper: 64)."""
+    lr: float | None = param(None, gt=0.0)
+    """Adam learning rate; null = Table 3's for the benchmark (algae bloom 2.8e-3, WQP 1.4e-3)."""
+    recon_weight: float | None = param(None, ge=0.0)
+    """beta0 of Eq. 12; null = Table 3's for the benchmark."""
+    kl_weight: float | None = param(None, ge=0.0)
+    """beta1 of Eq. 12; null = Table 3's for the benchmark."""
+    perceptual_weight: float | None = param(None, ge=0.0)
+    """beta2 of Eq. 12; null = Table 3's for the benchmark."""
+    perceptual: str = "random_conv"
+    """Perceptual features: random_conv (a fixed-seed frozen conv stack), vgg16:<path to torchvision VGG16 weights>, or none."""
+    threads: int = param(2, ge=1, le=256)
+    """Torch threads for training."""
+    seed: int = param(0, ge=0)
+    """Seed of the weights' initialisation, the shuffling and the noise."""
+
+
+@dataclass(frozen=True)
 class ExperimentConfig:
     """A whole distpatrol configuration: one field per YAML section."""
 
@@ -317,6 +357,8 @@ class ExperimentConfig:
     """Placement and resources of the Ray roles."""
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
     """Prometheus endpoints."""
+    vae: VAEConfig = field(default_factory=VAEConfig)
+    """The VAE-UNet importance model's dataset and training."""
 
     def check(self) -> None:
         """Cross-section rules."""

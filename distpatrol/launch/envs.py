@@ -18,5 +18,18 @@ def make_vec_env(env: EnvConfig, bench: BenchmarkConfig | None = None, *, seed: 
         "dt": bench.dt,
     }
     truth = make_ground_truth(env.benchmark, lake.mask, env.batch, dynamic=env.dynamic, **params)
-    estimator = make_estimator(env.estimator, lake.mask, env.batch, radius=env.estimator_radius)
+    model = None
+    if env.estimator == "vae_unet":
+        from distpatrol.models.vae_checkpoint import load_vae  # torch, only when asked for
+
+        model, info = load_vae(env.estimator_weights)
+        if tuple(info.get("map_shape", lake.mask.shape)) != lake.mask.shape:
+            raise ValueError(
+                f"env.estimator_weights: {env.estimator_weights} was trained on {info['map_shape']} maps, "
+                f"the lake {env.map!r} is {list(lake.mask.shape)}"
+            )
+    estimator = make_estimator(
+        env.estimator, lake.mask, env.batch, radius=env.estimator_radius, knn_radius=env.knn_radius, model=model,
+        vae_samples=env.vae_samples, seed=seed,
+    )
     return VecPatrolEnv(env, lake, truth, estimator, seed=seed)
