@@ -141,7 +141,10 @@ def train_distributed(
                 elapsed = time.monotonic() - begin
                 workers = stats["workers"]
                 lag = (learner["version"] - np.mean([w["policy_version"] for w in workers])) * t.weights_every
-                stats["driver"] = {"episodes": done, "policy_lag": lag}
+                stats["driver"] = {
+                    "episodes": done, "policy_lag": lag, "worker_restarts": sum(w.restarts for w in roles.workers),
+                    **({"eval_score": record.evaluations[-1]["score"]} if record.evaluations else {}),
+                }
                 if on_status is not None:
                     on_status(stats, elapsed)
                 progress.update(

@@ -15,6 +15,7 @@ from distpatrol.agents.dqn.weights import weights_to_bytes
 from distpatrol.config.schema import ReplayConfig
 from distpatrol.learner.checkpoint import load_checkpoint, save_checkpoint
 from distpatrol.learner.learner import Learner
+from distpatrol.metrics.histogram import Histogram
 from distpatrol.transport.codec import Codec, DecodeError, DropCounts
 from distpatrol.transport.keys import Keys
 from distpatrol.types import Sample
@@ -59,6 +60,8 @@ class LearnerActor:
         self.last_metrics: dict = {}
         self.loss_window: list[float] = []
         self.sample_age = float("nan")
+        self.update_seconds = Histogram()
+        """Wall time of each `train_on` (update, priorities and weights out)."""
         self.started = time.monotonic()
 
     # ------------------------------------------------------------------ control
@@ -104,6 +107,7 @@ class LearnerActor:
 
     def train_on(self, sample: Sample) -> dict:
         """One double-DQN update on `sample`, then priorities (and, every weights_every updates, weights) out."""
+        began = time.perf_counter()
         with self.lock:
             metrics, priorities = self.learner.step(sample)
         self.priorities.put(self.codec.encode_priorities(sample.info.index, sample.info.generation, priorities))
@@ -112,6 +116,7 @@ class LearnerActor:
             self.publish_weights()
         self.last_metrics = metrics
         self.loss_window.append(metrics["loss"])
+        self.update_seconds.observe(time.perf_counter() - began)
         return metrics
 
     def run(self, max_updates: int | None = None) -> int:
@@ -151,6 +156,7 @@ class LearnerActor:
             "loss": self.last_metrics.get("loss", float("nan")),
             "sample_age": self.sample_age,
             "sample_wait_s": self.sample_wait_s,
+            "update_seconds": self.update_seconds.snapshot(),
             "target_copies": self.learner.target_copies,
             "dropped": dict(self.drops.counts),
         }

@@ -8,19 +8,25 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from prometheus_client import CollectorRegistry, ProcessCollector, start_http_server
-from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
+from prometheus_client.core import (
+    CounterMetricFamily,
+    GaugeMetricFamily,
+    HistogramMetricFamily,
+)
+
+from distpatrol import __version__
 
 PREFIX = "distpatrol_"
 
 
 @dataclass(frozen=True)
 class Metric:
-    """How one stats key is exported: a counter (`_total` added) or a gauge, in base units."""
+    """How one stats key is exported: a counter (`_total` added), a gauge or a histogram, in base units."""
 
     name: str
     """Metric name after the `distpatrol_` prefix (snake_case, base units such as seconds or bytes)."""
     kind: str
-    """counter or gauge."""
+    """counter, gauge, or histogram (the stats value is a distpatrol.metrics.histogram.Histogram snapshot)."""
     doc: str
     """HELP text."""
 
@@ -50,7 +56,28 @@ METRICS: dict[str, Metric] = {
     "policy_lag": Metric("policy_lag_updates", "gauge", "Learner updates since the weights the workers act with, mean over workers."),
     "sample_age": Metric("sample_age_updates", "gauge", "Learner updates since the weights that produced the last batch, mean over it."),
     "sample_wait_s": Metric("learner_sample_wait_seconds", "counter", "Time the learner waited for samples."),
+    "update_seconds": Metric("learner_update_seconds", "histogram", "Duration of one learner update (gradient step, priorities and weights out)."),
+    "worker_restarts": Metric("worker_restarts", "counter", "Env worker crashes the driver saw and restarted."),
+    "eval_score": Metric("evaluation_score", "gauge", "Mean final score of the greedy policy at the last in-training evaluation."),
 }
+
+
+#: Series names the collector writes besides METRICS (the ProcessCollector adds distpatrol_process_*).
+EXTRA_SERIES = (PREFIX + "build_info", PREFIX + "messages_dropped_total")
+
+
+def series_names() -> set[str]:
+    """Every series name StatsCollector can write: counters with `_total`, histograms as `_bucket`, `_sum`, `_count`."""
+    names = set(EXTRA_SERIES)
+    for metric in METRICS.values():
+        base = PREFIX + metric.name
+        if metric.kind == "counter":
+            names.add(base + "_total")
+        elif metric.kind == "histogram":
+            names.update(base + suffix for suffix in ("_bucket", "_sum", "_count"))
+        else:
+            names.add(base)
+    return names
 
 
 class StatsCollector:
@@ -60,12 +87,19 @@ class StatsCollector:
         self.role, self.ident, self.stats = role, ident, stats
 
     def collect(self):
-        """Yield one family per known stats key; `dropped` (a reason -> count map) becomes a labelled counter."""
+        """Yield build info, then one family per known stats key; `dropped` (reason -> count) becomes a labelled counter."""
         labels = ["role", "id"]
         values = self.stats()
+        yield _build_info([self.role, self.ident])
         for key, metric in METRICS.items():
             value = values.get(key)
             if value is None:
+                continue
+            if metric.kind == "histogram":
+                family = HistogramMetricFamily(PREFIX + metric.name, metric.doc, labels=labels)
+                buckets = [(_bound(le), float(n)) for le, n in zip(value["le"], value["buckets"])]
+                family.add_metric([self.role, self.ident], [*buckets, ("+Inf", float(value["count"]))], float(value["sum"]))
+                yield family
                 continue
             family = (CounterMetricFamily if metric.kind == "counter" else GaugeMetricFamily)(
                 PREFIX + metric.name, metric.doc, labels=labels
@@ -78,6 +112,18 @@ class StatsCollector:
             for reason, count in sorted(dropped.items()):
                 family.add_metric([self.role, self.ident, reason], float(count))
             yield family
+
+
+def _build_info(values: list[str]) -> GaugeMetricFamily:
+    """`distpatrol_build_info` (always 1): the package version, for joins and upgrade checks."""
+    family = GaugeMetricFamily(PREFIX + "build_info", "Version of distpatrol serving these metrics; always 1.", labels=["role", "id", "version"])
+    family.add_metric([*values, __version__], 1.0)
+    return family
+
+
+def _bound(le: float) -> str:
+    """A bucket bound as Prometheus writes `le` (0.005, 1.0, 10.0)."""
+    return repr(float(le))
 
 
 class MetricsServer:
