@@ -106,8 +106,7 @@ def train_distributed(
             follower = WeightsFollower(cfg, driver)
             if cfg.metrics.enabled:
                 metrics = MetricsServer("driver", "0", lambda: stats.get("driver", {}), host=cfg.metrics.host, port=cfg.metrics.port)
-                infos = [roles.replay_info, roles.learner_info, *roles.worker_info]
-                write_targets(out / TARGETS_FILE, [metrics.target] + [i["metrics"] for i in infos if i["metrics"]])
+                _write_targets(out, metrics, roles)
             for role in roles.all:
                 role.start_run()
             progress = Progress("train", t.episodes, log=log, every_s=5.0)
@@ -131,6 +130,9 @@ def train_distributed(
                         raise RuntimeError(f"the {role.name} actor crashed; see the Ray logs under /tmp/ray/session_latest/logs")
                     role.restarts += 1
                     print(f"[train] worker {role.ident} crashed and was restarted ({role.restarts})", file=log)
+                    roles.refresh(role)
+                    if metrics is not None:  # its metrics moved to a new port
+                        _write_targets(out, metrics, roles)
                     role.start_run()
                 if evaluate is not None and done >= next_eval:
                     record.evaluations.append({"episode": done, "updates": learner["updates"], **evaluate(cfg, follower.current())})
@@ -191,6 +193,12 @@ def _settle(roles: RayRoles, timeout: float = 10.0) -> dict:
         if replay["messages"] + sum(replay["dropped"].values()) >= sent or time.monotonic() > deadline:
             return stats
         time.sleep(0.1)
+
+
+def _write_targets(out: Path, metrics: MetricsServer, roles: RayRoles) -> None:
+    """The scrape targets of the driver and of every role, as they serve now."""
+    infos = [roles.replay_info, roles.learner_info, *roles.worker_info]
+    write_targets(out / TARGETS_FILE, [metrics.target] + [i["metrics"] for i in infos if i["metrics"]])
 
 
 def _poll(roles: RayRoles) -> dict:

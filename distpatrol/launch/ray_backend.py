@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import secrets
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -145,6 +146,23 @@ class RayRoles:
         self.learner_info = json.loads(ray.get(self.learner.handle.ready.remote(), timeout=120))
         self.workers = [place(2 + w, r.worker_cpus, 0, r.max_restarts, "worker", w) for w in range(cfg.train.workers)]
         self.worker_info = [json.loads(i) for i in ray.get([w.handle.ready.remote() for w in self.workers], timeout=120)]
+
+    def refresh(self, worker: RemoteRole, timeout: float = 120.0) -> dict:
+        """A restarted worker's facts (its new metrics endpoint among them), kept in worker_info.
+
+        Waits while Ray is still bringing the actor back (it answers "unavailable" meanwhile).
+        """
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                info = ray.get(worker.handle.ready.remote(), timeout=max(deadline - time.monotonic(), 1.0))
+                break
+            except ray.exceptions.ActorUnavailableError:
+                if time.monotonic() >= deadline:
+                    raise
+                time.sleep(0.5)
+        self.worker_info[worker.ident] = json.loads(info)
+        return self.worker_info[worker.ident]
 
     @property
     def all(self) -> list[RemoteRole]:

@@ -139,16 +139,25 @@ def test_a_killed_worker_is_restarted_and_its_stream_goes_on(embedded_ray, tmp_p
     import signal
 
     killed: list[int] = []
+    targets_before: list = []
 
     def kill_worker_once(stats, elapsed):
         if not killed:
+            targets_before.extend(json.loads((tmp_path / "prometheus_targets.json").read_text()))
             killed.append(stats["workers"][0]["pid"])
             os.kill(killed[0], signal.SIGKILL)
 
+    def worker_target(targets: list) -> list:
+        return [t["targets"] for t in targets if t["labels"] == {"role": "worker", "id": "0"}]
+
     log = io.StringIO()
-    cfg = smoke("train.workers=2", "train.episodes=200", "train.eval_every=1000", "metrics.enabled=false")
+    cfg = smoke("train.workers=2", "train.episodes=200", "train.eval_every=1000")
     record = train_distributed(cfg, tmp_path, log=log, on_status=kill_worker_once)
     assert killed and "worker 0 crashed and was restarted (1)" in log.getvalue()
+    # the restarted worker serves its metrics on a new port, and the targets file says so
+    targets_after = json.loads((tmp_path / "prometheus_targets.json").read_text())
+    assert len(worker_target(targets_before)) == len(worker_target(targets_after)) == 1
+    assert worker_target(targets_after) != worker_target(targets_before) and len(targets_after) == len(targets_before)
     roles = json.loads((tmp_path / "train_log.json").read_text())["roles"]
     restarted = roles["workers"][0]
     assert restarted["pid"] != killed[0] and restarted["messages_sent"] > 0
