@@ -70,7 +70,9 @@ def find_policy_file(path: Path) -> Path:
         return path
     if (path / POLICY_FILE).is_file():
         return path / POLICY_FILE
-    candidates = sorted(path.glob(f"**/{POLICY_FILE}"), key=lambda p: p.stat().st_mtime)
+    # hidden folders are checkpoints still being written (or cut short): never read them
+    found = (p for p in path.glob(f"**/{POLICY_FILE}") if not any(part.startswith(".") for part in p.relative_to(path).parts))
+    candidates = sorted(found, key=lambda p: p.stat().st_mtime)
     if not candidates:
         raise FileNotFoundError(f"no {POLICY_FILE} under {path}")
     return candidates[-1]
