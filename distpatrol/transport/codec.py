@@ -225,7 +225,7 @@ class Codec:
         if type(data) is bytes and len(data) <= lim.max_message_bytes:
             rows = _peek_rows(data)
             if rows is not None and 1 <= rows <= lim.max_lakes:
-                batch = self._step_layout(rows).read(data, lim)
+                batch = self._step_layout(rows).read(data, self)
                 if batch is not None:
                     return batch
         return self._unpack_step_batch(data)
@@ -255,6 +255,21 @@ class Codec:
             self._check_step_values(state, lakes, actions, rewards)  # raises the fault's DecodeError
         # Positional (quicker): the round-trip tests pin StepBatch's field order.
         return StepBatch(worker, seq, version, lakes, first, state, actions, rewards, terminated, valid)
+
+    def _refuse_step_values(self, state: StepState, lakes, first, actions, rewards, terminated, valid) -> None:
+        """Raise for the value fault of a well-formed StepBatch, as `_unpack_step_batch` meets it.
+
+        That path checks bool bytes as it takes each array (the state's active first, then first,
+        then terminated and valid) and, at a fault, the values taken so far before it; then the
+        values all together.
+        """
+        if not _bool_bytes(state.active):
+            raise DecodeError("value", "state.active: bool bytes other than 0 and 1")
+        for name, flags, rewards_taken in (("first", first, None), ("terminated", terminated, rewards), ("valid", valid, rewards)):
+            if not _bool_bytes(flags):
+                self._check_step_values(state, lakes, actions, rewards_taken)
+                raise DecodeError("value", f"{name}: bool bytes other than 0 and 1")
+        self._check_step_values(state, lakes, actions, rewards)
 
     def _check_step_values(self, state: StepState, lakes, actions, rewards) -> None:
         """Check, in field order, the values of a StepBatch's cells and of its arrays decoded so far (not None)."""
@@ -516,8 +531,12 @@ class _StepLayout:
             out += (const, array.data if array.flags.c_contiguous else array.tobytes())
         return out
 
-    def read(self, data: bytes, limits: Limits) -> StepBatch | None:
-        """The StepBatch in `data` if it is in this layout and its values pass the checks, else None."""
+    def read(self, data: bytes, codec: Codec) -> StepBatch | None:
+        """The StepBatch in `data`, or None when `data` is not in this layout.
+
+        Raises:
+            DecodeError: a value fault, with the reason and detail the msgpack path would give.
+        """
         if len(data) <= self.end:
             return None
         for const, at in self.consts:
@@ -526,19 +545,18 @@ class _StepLayout:
         ints = _read_ints(data, self.end)
         if ints is None:
             return None
-        if not checks.spans_within(_ndarray((len(data),), _U8, data), self.bool_spans, 0, 1):
-            return None
         arrays = list(self.arrays(_ndarray((), self.record, data)))
         for i in self.multibyte:
             if not arrays[i].flags.aligned:  # as compiled code expects: no second signature for unaligned views
                 arrays[i] = arrays[i].copy()
                 arrays[i].flags.writeable = False
         lakes, first, idleness, estimate, positions, active, trail, actions, rewards, terminated, valid = arrays
-        if checks.step_batch_fault(
-            positions, trail, limits.height, limits.width, lakes, limits.max_lakes, actions, rewards
-        ) != checks.OK:
-            return None
         state = StepState(idleness, estimate, positions, active, trail)
+        lim = codec.limits
+        if not checks.spans_within(_ndarray((len(data),), _U8, data), self.bool_spans, 0, 1) or checks.step_batch_fault(
+            positions, trail, lim.height, lim.width, lakes, lim.max_lakes, actions, rewards
+        ) != checks.OK:
+            codec._refuse_step_values(state, lakes, first, actions, rewards, terminated, valid)
         return StepBatch(*ints, lakes, first, state, actions, rewards, terminated, valid)
 
 
@@ -558,6 +576,11 @@ _EMPTY_BIN = msgpack.packb(b"")
 def _bin_header(nbytes: int) -> bytes:
     """msgpack's header of a bin of `nbytes` bytes."""
     return msgpack.packb(bytes(nbytes))[:-nbytes] if nbytes else _EMPTY_BIN
+
+
+def _bool_bytes(flags: np.ndarray) -> bool:
+    """Whether every byte of a bool array is 0 or 1."""
+    return checks.within(flags.view(_U8), 0, 1)
 
 
 def _peek_rows(data: bytes) -> int | None:
@@ -682,6 +705,8 @@ def _unpack(data: bytes, kind: str, keys: frozenset, max_bytes: int) -> dict:
     """The top-level map of a `kind` message with exactly `keys`, after the size, version and kind checks."""
     if len(data) > max_bytes:
         raise DecodeError("oversized", f"{len(data)} bytes > {max_bytes}")
+    if not data or not (0x80 <= data[0] <= 0x8F or data[0] in (0xDE, 0xDF)):  # not a map: refused unparsed
+        raise DecodeError("malformed", f"expected a map, got first byte {data[:1].hex() or 'none'}")
     try:
         msg = msgpack.unpackb(
             data, raw=False, strict_map_key=True, max_bin_len=max_bytes, max_str_len=64, max_array_len=8,

@@ -593,7 +593,7 @@ def _same_outcome(data: bytes) -> None:
 def test_step_batches_are_written_canonically_and_read_in_place(rows):
     data = CODEC.encode_step_batch(random_batch(rows=rows))
     assert msgpack.packb(msgpack.unpackb(data)) == data  # what msgpack writes for the same map
-    assert CODEC._step_layout(rows).read(data, LIMITS) is not None
+    assert CODEC._step_layout(rows).read(data, CODEC) is not None
     assert_same(CODEC._unpack_step_batch(data), CODEC.decode_step_batch(data))
 
 
@@ -664,10 +664,18 @@ def test_bad_values_inside_the_data_are_refused_with_the_msgpack_paths_reason(fi
     _same_outcome(bytes(data))
 
 
-def test_nan_rewards_inside_the_data_are_refused():
+def test_value_faults_are_refused_in_place_as_the_msgpack_path_refuses_them():
     batch = random_batch()
     rewards = batch.rewards.copy()
     rewards[1, 2] = np.nan
-    data = CODEC.encode_step_batch(dataclasses.replace(batch, rewards=rewards))
-    assert CODEC._step_layout(5).read(data, LIMITS) is None
-    assert reason(CODEC.decode_step_batch, data) == "non_finite"
+    data = bytearray(CODEC.encode_step_batch(dataclasses.replace(batch, rewards=rewards)))
+    assert reason(lambda d: CODEC._step_layout(5).read(d, CODEC), bytes(data)) == "non_finite"
+    _same_outcome(bytes(data))
+    # a bad bool byte in `valid` comes after the rewards: their fault is met first, as on the msgpack path
+    data[CODEC._step_layout(5).record.fields["f10"][1]] = 2
+    assert reason(lambda d: CODEC._step_layout(5).read(d, CODEC), bytes(data)) == "non_finite"
+    _same_outcome(bytes(data))
+    # in `first`, before the rewards: the bool fault is met first
+    data[CODEC._step_layout(5).record.fields["f1"][1]] = 2
+    assert reason(CODEC.decode_step_batch, bytes(data)) == "value"
+    _same_outcome(bytes(data))

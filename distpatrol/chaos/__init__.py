@@ -1,0 +1,1 @@
+"""Fault and attack scenarios run against the real roles, each printing its figures."""

@@ -1,0 +1,192 @@
+"""Hostile input: a flood of malformed, forged and replayed messages mixed with valid traffic into a ReplayService."""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import resource
+import time
+from collections import Counter
+from collections.abc import Iterator
+
+import numpy as np
+
+from distpatrol.bench.replay import POOL, _random_state, _stream
+from distpatrol.config.schema import ReplayConfig
+from distpatrol.replay.buffer import ReplayBuffer
+from distpatrol.replay.service import ReplayService
+from distpatrol.transport.codec import Codec, Limits
+from distpatrol.transport.keys import Keys
+from distpatrol.types import StepBatch
+
+#: The kinds of hostile message, on the transitions key unless named priorities_*.
+KINDS = (
+    "random_bytes", "truncated", "oversized", "deep_nesting", "huge_length", "wrong_dtype", "wrong_shape",
+    "nan_reward", "inf_reward", "bad_version", "replayed_seq", "other_worker",
+    "priorities_random", "priorities_nan", "priorities_negative", "priorities_wrong_dtype", "priorities_too_many",
+)
+#: Valid messages between two chunks of hostile ones (each chunk is encoded before its clock starts).
+CHUNK = 500
+
+
+def chaos_hostile(
+    *, hostile: int = 100_000, valid: int = 20_000, lakes: int = 16, n_agents: int = 4, height: int = 57,
+    width: int = 60, trail_length: int = 10, seed: int = 0,
+) -> dict:
+    """Feed a ReplayService `valid` StepBatches alone, then `valid` more mixed with `hostile` hostile messages.
+
+    Both phases run on one service (its buffer full and wrapped by the clean phase, so memory is
+    measured at steady state). The hostile messages, of every kind in KINDS in turn, are spread
+    evenly between the mixed phase's valid ones. Only the ingest calls are timed; messages are
+    encoded chunk by chunk before each clock starts.
+
+    Returns:
+        Rates of valid agent-transitions per second in each phase and their ratio, drops by reason
+        and by kind, crashes (exceptions other than a counted drop), whether every hostile message was
+        counted and no item but the valid ones reached the buffer, and the RSS growth.
+    """
+    limits = Limits(n_agents=n_agents, height=height, width=width, trail_length=trail_length, max_message_bytes=1 << 20)
+    codec = Codec(limits)
+    buffer = ReplayBuffer(
+        ReplayConfig(capacity=200_000, min_size=64), n_agents=n_agents, height=height, width=width,
+        trail_length=trail_length, gamma=0.99,
+    )
+    keys = Keys("chaos")
+    service = ReplayService(buffer, codec, keys)
+    rng = np.random.default_rng(seed)
+    pool = [_random_state(rng, lakes, n_agents, height, width, trail_length) for _ in range(POOL)]
+    stream = _stream(pool, rng, n_agents)
+    clean = _feed(service, stream, valid, [])
+    rss_before = _rss_bytes()
+    drops_before = service.drops.total
+    inserted_before = buffer.inserted
+    corpus = _Forger(codec, rng, lakes, n_agents, limits).messages(hostile)
+    mixed = _feed(service, stream, valid, corpus)
+    counted = service.drops.total - drops_before
+    return {
+        "bench": "chaos_hostile",
+        "hostile_messages": hostile,
+        "valid_messages_per_phase": valid,
+        "clean_transitions_per_s": round(clean["transitions"] / clean["seconds"], 1),
+        "mixed_transitions_per_s": round(mixed["transitions"] / mixed["seconds"], 1),
+        "valid_rate_ratio": round(clean["seconds"] / mixed["seconds"] * mixed["transitions"] / clean["transitions"], 3),
+        "rejected": counted,
+        "all_rejected_and_counted": counted == hostile,
+        "crashes": mixed["crashes"] + clean["crashes"],
+        "valid_inserted": mixed["transitions"],
+        "only_valid_items_in_buffer": buffer.inserted - inserted_before == mixed["transitions"],
+        "dropped_by_reason": dict(service.drops.counts),
+        "hostile_by_kind": dict(Counter(kind for kind, _, _ in corpus)),
+        "rss_growth_mib": round((_rss_bytes() - rss_before) / 2**20, 1),
+        "message_bytes": clean["bytes"] // max(clean["messages"], 1),
+        "lakes": lakes,
+        "n_agents": n_agents,
+    }
+
+
+def _feed(service: ReplayService, batches: Iterator[StepBatch], valid: int, corpus: list) -> dict:
+    """Ingest `valid` batches with the corpus spread evenly between them, timing the ingest calls only.
+
+    The batches are encoded CHUNK at a time, before each chunk's clock starts; `corpus` holds
+    (kind, key or "priorities", bytes). Exceptions other than the service's counted drops are crashes.
+    """
+    codec, keys = service.codec, service.keys
+    out = {"seconds": 0.0, "transitions": 0, "messages": 0, "bytes": 0, "crashes": 0}
+    hostile = iter(corpus)
+    fed = 0
+    while chunk := [codec.encode_step_batch(b) for b in itertools.islice(batches, min(CHUNK, valid - out["messages"]))]:
+        share = len(corpus) * (out["messages"] + len(chunk)) // valid - fed
+        bad = [(target, data) for _, target, data in itertools.islice(hostile, share)]
+        fed += len(bad)
+        merged = []
+        for i, payload in enumerate(chunk):
+            merged.append((keys.transitions(0), payload))
+            merged += bad[len(bad) * i // len(chunk) : len(bad) * (i + 1) // len(chunk)]
+        start = time.perf_counter()
+        for target, data in merged:
+            try:
+                if target == "priorities":
+                    service.apply_priorities(keys.priorities, data)
+                else:
+                    out["transitions"] += service.ingest(target, data)
+            except Exception:  # noqa: BLE001 - a crash of the receiver is what this counts
+                out["crashes"] += 1
+        out["seconds"] += time.perf_counter() - start
+        out["messages"] += len(chunk)
+        out["bytes"] += sum(map(len, chunk))
+    return out
+
+
+class _Forger:
+    """Builds hostile messages of every kind from valid StepBatches and priority updates."""
+
+    def __init__(self, codec: Codec, rng: np.random.Generator, lakes: int, n_agents: int, limits: Limits):
+        self.codec, self.rng, self.limits, self.n = codec, rng, limits, n_agents
+        pool = [_random_state(rng, lakes, n_agents, limits.height, limits.width, limits.trail_length)]
+        self.batches = list(itertools.islice(_stream(pool, rng, n_agents), 1, 9))  # seqs 1..8: replays of sent ones
+        self.keys = Keys("chaos")
+
+    def messages(self, count: int) -> list[tuple[str, str, bytes]]:
+        """`count` (kind, target key or "priorities", bytes), cycling through KINDS."""
+        made = {kind: [self.make(kind) for _ in range(8)] for kind in KINDS}
+        return [(kind, *made[kind][i // len(KINDS) % 8]) for i, kind in zip(range(count), itertools.cycle(KINDS))]
+
+    def make(self, kind: str) -> tuple[str, bytes]:
+        rng, codec, key = self.rng, self.codec, self.keys.transitions(0)
+        batch = self.batches[int(rng.integers(len(self.batches)))]
+        valid = codec.encode_step_batch(batch)
+        if kind == "random_bytes":
+            return key, rng.bytes(int(rng.integers(0, 4096)))
+        if kind == "truncated":
+            return key, valid[: int(rng.integers(0, len(valid)))]
+        if kind == "oversized":
+            return key, valid + bytes(self.limits.max_message_bytes)
+        if kind == "deep_nesting":  # half at the top, half inside the message's map
+            depth = int(rng.integers(1100, 5000))  # past msgpack's nesting limit (1024)
+            return key, (b"\x81\xa1v" if rng.random() < 0.5 else b"") + b"\x91" * depth + b"\x00"
+        if kind == "huge_length":
+            return key, b"\xc6\xff\xff\xff\xf0" + rng.bytes(64)  # a bin declaring ~4 GiB
+        if kind == "wrong_dtype":  # rewards (the only float32 array) declared float64
+            return key, _replace_once(valid, b"\xa3<f4", b"\xa3<f8")
+        if kind == "wrong_shape":  # an agent too many in the actions
+            return key, codec.encode_step_batch(dataclasses.replace(batch, actions=np.zeros((len(batch.lakes), self.n + 1), np.int8)))
+        if kind in ("nan_reward", "inf_reward"):
+            rewards = batch.rewards.copy()
+            rewards.flat[int(rng.integers(rewards.size))] = np.nan if kind == "nan_reward" else np.inf
+            return key, codec.encode_step_batch(dataclasses.replace(batch, rewards=rewards))
+        if kind == "bad_version":
+            return key, _replace_once(valid, b"\xa1v\x01", b"\xa1v\x02")
+        if kind == "replayed_seq":
+            return key, valid
+        if kind == "other_worker":
+            return key, codec.encode_step_batch(dataclasses.replace(batch, worker=1))
+        index, generation = np.arange(64), np.zeros(64, np.int64)
+        if kind == "priorities_random":
+            return "priorities", rng.bytes(int(rng.integers(0, 2048)))
+        if kind == "priorities_nan":
+            return "priorities", codec.encode_priorities(index, generation, np.full(64, np.nan))
+        if kind == "priorities_negative":
+            return "priorities", codec.encode_priorities(index, generation, -np.ones(64))
+        if kind == "priorities_wrong_dtype":
+            good = codec.encode_priorities(index, generation, np.ones(64))
+            return "priorities", _replace_once(good, b"\xa3<f8", b"\xa3<f4")
+        if kind == "priorities_too_many":
+            many = np.arange(self.limits.max_sample + 1)
+            return "priorities", codec.encode_priorities(many, many, np.ones(len(many)))
+        raise ValueError(f"unknown hostile kind {kind!r}")
+
+
+def _replace_once(data: bytes, old: bytes, new: bytes) -> bytes:
+    """`data` with its one occurrence of `old` replaced (ValueError when it has not exactly one)."""
+    if data.count(old) != 1:
+        raise ValueError(f"expected one {old!r} in the message, found {data.count(old)}")
+    return data.replace(old, new)
+
+
+def _rss_bytes() -> int:
+    """Resident set size of this process now (Linux /proc), else the peak."""
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * resource.getpagesize()
+    except OSError:
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
