@@ -72,6 +72,56 @@ def build_parser() -> argparse.ArgumentParser:
     rb.add_argument("-o", "--out", type=Path, default=Path("benchmark.png"), help="PNG to write")
     rb.set_defaults(func=_cmd_render_benchmark)
 
+    models = sub.add_parser("models", help="importance models (paper §5.2)", formatter_class=_formatter)
+    models_sub = models.add_subparsers(dest="models_command", required=True, metavar="ACTION")
+    mc = models_sub.add_parser(
+        "compare", help="paired RMSE / weighted RMSE of the models on the same NRPP missions (Fig. 7, Tables 4-6, Fig. 8)",
+        formatter_class=_formatter,
+    )
+    _add_config_args(mc)
+    mc.add_argument(
+        "--benchmark", default=None, choices=("shekel", "algae_bloom", "algae_bloom_dynamic"), help="ground truth; None keeps the config's"
+    )
+    mc.add_argument("--episodes", type=int, default=100, help="paired missions")
+    mc.add_argument("--models", default="myopic,rknn,gp,vae_unet", help="comma-separated estimators")
+    mc.add_argument("--vae", type=Path, default=None, help="VAE-UNet weights file; without it vae_unet is skipped")
+    mc.add_argument("--map", default=None, help="lake map name or path, or random:<seed>:<H>x<W>; None keeps env.map")
+    mc.add_argument("--steps", type=int, default=None, help="cap each mission at this many steps; None = the distance budget")
+    mc.add_argument("--gp-every", type=int, default=1, help="refit the GP every K steps and at the 33/66/100 %% steps")
+    mc.add_argument("--batch", type=int, default=None, help="missions flown together; None = env.batch")
+    mc.add_argument("--seed", type=int, default=None, help="episode i uses seed + i; None = evaluate.seed")
+    mc.add_argument("--weight-floor", type=float, default=0.1, help="weighted RMSE weights clip(omega1, floor, 1)")
+    mc.add_argument("-o", "--out", type=Path, default=None, help="output folder; None = <run.out_dir>/models/<timestamp>")
+    mc.set_defaults(func=_cmd_models_compare)
+
+    vae = sub.add_parser("vae", help="the VAE-UNet importance model: dataset, training, tuning (paper §4.7, §5.2)", formatter_class=_formatter)
+    vae_sub = vae.add_subparsers(dest="vae_command", required=True, metavar="ACTION")
+    vd = vae_sub.add_parser("dataset", help="ground truths paired with NRPP missions, as VAE inputs (resumable)", formatter_class=_formatter)
+    _add_config_args(vd)
+    vd.add_argument("--benchmark", default=None, choices=("algae_bloom", "algae_bloom_dynamic", "shekel"), help="ground truth; None = env.benchmark (and env.dynamic)")
+    vd.add_argument("--train", type=int, default=3000, help="training ground truths")
+    vd.add_argument("--val", type=int, default=100, help="validation ground truths")
+    vd.add_argument("--test", type=int, default=100, help="test ground truths")
+    vd.add_argument("--chunk", type=int, default=50, help="ground truths per chunk file and per vectorized env")
+    vd.add_argument("--workers", type=int, default=None, help="processes; None = min(2, CPUs)")
+    vd.add_argument("-o", "--out", type=Path, required=True, help="dataset folder (re-running the same command finishes it)")
+    vd.set_defaults(func=_cmd_vae_dataset)
+    vt = vae_sub.add_parser("train", help="train a VAE-UNet on a dataset folder (resumable)", formatter_class=_formatter)
+    _add_config_args(vt)
+    vt.add_argument("--data", type=Path, required=True, help="dataset folder of `distpatrol vae dataset`")
+    vt.add_argument("--epochs", type=int, default=None, help="epochs in all; None = vae.epochs")
+    vt.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"), help="torch device")
+    vt.add_argument("-o", "--out", type=Path, default=None, help="run folder; an existing run is continued (default: <run.out_dir>/vae/<timestamp>)")
+    vt.set_defaults(func=_cmd_vae_train)
+    vu = vae_sub.add_parser("tune", help="TPE search of lr and the loss weights on validation MSE (needs the tune extra)", formatter_class=_formatter)
+    _add_config_args(vu)
+    vu.add_argument("--data", type=Path, required=True, help="dataset folder of `distpatrol vae dataset`")
+    vu.add_argument("--trials", type=int, default=30, help="optuna trials")
+    vu.add_argument("--epochs", type=int, default=3, help="epochs per trial")
+    vu.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"), help="torch device")
+    vu.add_argument("-o", "--out", type=Path, default=None, help="output folder (default: <run.out_dir>/vae_tune/<timestamp>)")
+    vu.set_defaults(func=_cmd_vae_tune)
+
     bench = sub.add_parser("bench", help="throughput benchmarks (last line: one JSON object)", formatter_class=_formatter)
     bench_sub = bench.add_subparsers(dest="bench_command", required=True, metavar="TARGET")
     be = bench_sub.add_parser("env", help="VecPatrolEnv agent-steps/s with a random safe fleet", formatter_class=_formatter)
@@ -104,6 +154,32 @@ def build_parser() -> argparse.ArgumentParser:
     bx.add_argument("--warmup", type=float, default=15.0, help="seconds before measuring")
     bx.add_argument("--json", action="store_true", help="print only the JSON object")
     bx.set_defaults(func=_cmd_bench_e2e)
+    bm = bench_sub.add_parser("models", help="ms per model update at M samples, VAE inference maps/s", formatter_class=_formatter)
+    _add_config_args(bm)
+    bm.add_argument("--samples", default="100,400,800", help="comma-separated sample counts M")
+    bm.add_argument("--missions", type=int, default=3, help="NRPP missions timed per model and M (median)")
+    bm.add_argument("--vae", type=Path, default=None, help="VAE-UNet weights; None = an untrained VAEUNet of vae.width")
+    bm.add_argument("--threads", type=int, default=1, help="torch and BLAS threads of the per-model timings")
+    bm.add_argument("--seconds", type=float, default=1.0, help="timing of each VAE maps/s figure")
+    bm.add_argument("--json", action="store_true", help="print only the JSON object")
+    bm.set_defaults(func=_cmd_bench_models)
+
+    chaos = sub.add_parser("chaos", help="fault and attack scenarios against the real roles (last line: one JSON object)", formatter_class=_formatter)
+    chaos_sub = chaos.add_subparsers(dest="chaos_command", required=True, metavar="SCENARIO")
+    ch = chaos_sub.add_parser("hostile", help="a flood of hostile messages mixed with valid traffic into the replay service", formatter_class=_formatter)
+    ch.add_argument("--hostile", type=int, default=100_000, help="hostile messages (every kind in turn)")
+    ch.add_argument("--valid", type=int, default=100_000, help="valid StepBatches in each phase (clean, then mixed)")
+    ch.add_argument("--lakes", type=int, default=16, help="lakes per StepBatch")
+    ch.add_argument("--json", action="store_true", help="print only the JSON object")
+    ch.set_defaults(func=_cmd_chaos_hostile)
+    ck = chaos_sub.add_parser("worker-kill", help="SIGKILL an env worker every period during a Ray run, against a fault-free run", formatter_class=_formatter)
+    _add_config_args(ck)
+    ck.add_argument("--minutes", type=float, default=10.0, help="timed minutes of each run")
+    ck.add_argument("--period", type=float, default=60.0, help="seconds between kills")
+    ck.add_argument("--warm-up", type=float, default=30.0, help="seconds before the timed window (and the first kill period)")
+    ck.add_argument("-o", "--out", type=Path, default=None, help="folder of the two runs (default: runs/chaos-worker-kill/<time>)")
+    ck.add_argument("--json", action="store_true", help="print only the JSON object")
+    ck.set_defaults(func=_cmd_chaos_worker_kill)
     return parser
 
 
@@ -135,6 +211,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
             args.config = args.resume / "config.yaml"
     cfg = _load(args)
     out = args.resume or _run_folder(cfg, args.out)
+    if args.resume is None and any((out / name).exists() for name in ("config.yaml", "checkpoints", "train_log.json")):
+        print(f"distpatrol: error: -o {out} already holds a run: continue it with --resume {out}, or pick another folder",
+              file=sys.stderr)
+        return 2
     print(f"[train] {cfg.train.episodes} episodes, backend {cfg.backend}, {cfg.env.benchmark}, writing {out}", file=sys.stderr)
     if checkpoint is not None:
         print(f"[train] resuming from {checkpoint}", file=sys.stderr)
@@ -257,6 +337,122 @@ def _cmd_bench_transport(args: argparse.Namespace) -> int:
         print(f"into the replay service: {result['transitions_per_s']:,.0f} agent-transitions/s "
               f"({result['messages_per_s']:,.0f} messages/s of {result['bytes_per_message']:,.0f} B)")
         print(f"raw zenoh: {result['raw_messages_per_s']:,.0f} messages/s, ratio {result['ratio_vs_raw']}")
+    print(json.dumps(result))
+    return 0
+
+
+def _cmd_chaos_hostile(args: argparse.Namespace) -> int:
+    from distpatrol.chaos.hostile import chaos_hostile
+
+    result = chaos_hostile(hostile=args.hostile, valid=args.valid, lakes=args.lakes)
+    if not args.json:
+        print(f"{result['rejected']:,} of {result['hostile_messages']:,} hostile messages rejected and counted, "
+              f"{result['crashes']} crashes; valid ingest at {result['valid_rate_ratio']:.0%} of the clean rate; "
+              f"RSS +{result['rss_growth_mib']} MiB")
+    print(json.dumps(result))
+    return 0 if result["all_rejected_and_counted"] and not result["crashes"] and result["only_valid_items_in_buffer"] else 1
+
+
+def _cmd_chaos_worker_kill(args: argparse.Namespace) -> int:
+    from distpatrol.chaos.worker_kill import chaos_worker_kill
+
+    cfg = _load(args)
+    if cfg.backend != "ray":
+        print("distpatrol: error: chaos worker-kill needs backend: ray (its workers are Ray actors)", file=sys.stderr)
+        return 2
+    out = _run_folder(cfg, args.out, "chaos-worker-kill")
+    result = chaos_worker_kill(cfg, out, minutes=args.minutes, period_s=args.period, warm_up_s=args.warm_up)
+    if not args.json:
+        print(f"{result['kills']} kills, recovered in {result['recovery_s']} s; throughput {result['throughput_ratio']:.0%} "
+              f"of the fault-free run; the learner's longest pause {result['learner_longest_pause_s']['with_kills']} s")
+    print(json.dumps(result))
+    return 0 if result["all_recovered"] else 1
+
+
+def _cmd_models_compare(args: argparse.Namespace) -> int:
+    from distpatrol.importance.compare_run import benchmark_config, compare_models
+
+    cfg = benchmark_config(_load(args), args.benchmark, args.map)
+    out = _run_folder(cfg, args.out, "models")
+    try:
+        compare_models(
+            cfg, out, models=[m for m in args.models.split(",") if m], episodes=args.episodes, seed=args.seed,
+            batch=args.batch, steps=args.steps, gp_every=args.gp_every, vae=args.vae, floor=args.weight_floor,
+        )
+    except (ValueError, FileNotFoundError) as err:
+        print(f"distpatrol: error: {err}", file=sys.stderr)
+        return 2
+    print((out / "tables.md").read_text())
+    print(f"written to {out}")
+    return 0
+
+
+def _cmd_bench_models(args: argparse.Namespace) -> int:
+    from distpatrol.bench.models import bench_models
+
+    result = bench_models(
+        _load(args), samples=[int(m) for m in args.samples.split(",") if m], missions=args.missions, vae=args.vae,
+        threads=args.threads, seconds=args.seconds,
+    )
+    if not args.json:
+        for name, by_m in result["ms_per_update"].items():
+            print(f"{name:8s} " + "  ".join(f"M={m}: {ms:.3f} ms" for m, ms in by_m.items()), file=sys.stderr)
+        print(f"VAE ({result['vae_weights']}) maps/s: {result['vae_maps_per_s']}; GP/VAE at M={result['speedup_samples']}: "
+              f"{result['vae_vs_gp_speedup']}x", file=sys.stderr)
+    print(json.dumps(result))
+    return 0
+
+
+def _cmd_vae_dataset(args: argparse.Namespace) -> int:
+    from distpatrol.importance.dataset import DatasetError, DatasetSpec, build_dataset
+    from distpatrol.importance.missions import benchmark_of
+    from distpatrol.launch.progress import Progress
+
+    cfg = _load(args)
+    benchmark = args.benchmark or benchmark_of(cfg.env)
+    try:
+        spec = DatasetSpec.from_config(cfg, benchmark, {"train": args.train, "val": args.val, "test": args.test}, chunk=args.chunk)
+        manifest = build_dataset(spec, args.out, workers=args.workers, make_progress=Progress)
+    except DatasetError as err:
+        print(f"distpatrol: error: {err}", file=sys.stderr)
+        return 2
+    counts = {s: manifest["splits"][s]["count"] for s in manifest["splits"]}
+    print(f"{benchmark} on {manifest['map']['name']} {manifest['map']['shape']}: {counts} ground truths x "
+          f"{len(manifest['snapshot_steps'])} snapshots in {args.out}")
+    return 0
+
+
+def _cmd_vae_train(args: argparse.Namespace) -> int:
+    from distpatrol.importance.dataset import DatasetError
+    from distpatrol.importance.vae_train import TrainingError, train_vae
+    from distpatrol.launch.progress import Progress
+
+    cfg = _load(args)
+    out = _run_folder(cfg, args.out, "vae")
+    print(f"[vae train] {args.data} -> {out}", file=sys.stderr)
+    try:
+        result = train_vae(cfg, args.data, out, epochs=args.epochs, device=args.device, make_progress=Progress,
+                           log=lambda line: print(line, file=sys.stderr, flush=True))
+    except (DatasetError, TrainingError) as err:
+        print(f"distpatrol: error: {err}", file=sys.stderr)
+        return 2
+    print(json.dumps(result))
+    return 0
+
+
+def _cmd_vae_tune(args: argparse.Namespace) -> int:
+    from distpatrol.importance.dataset import DatasetError
+    from distpatrol.importance.vae_tune import tune_vae
+
+    cfg = _load(args)
+    out = _run_folder(cfg, args.out, "vae_tune")
+    try:
+        result = tune_vae(cfg, args.data, out, trials=args.trials, epochs=args.epochs, device=args.device,
+                          log=lambda line: print(line, file=sys.stderr, flush=True))
+    except (DatasetError, ImportError) as err:
+        print(f"distpatrol: error: {err}", file=sys.stderr)
+        return 2
+    print((out / "importances.md").read_text())
     print(json.dumps(result))
     return 0
 

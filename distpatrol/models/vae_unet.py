@@ -9,7 +9,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from distpatrol.models.myopic import MyopicEstimator
+from distpatrol.models.sample_map import SampleMap
 
 #: Base width per preset; the UNet levels have width, 2x, 4x, 8x and 16x channels.
 WIDTHS = {"small": 16, "paper": 32}
@@ -175,9 +175,10 @@ class VAEUNetEstimator:
     """A trained VAEUNet as the importance estimator of B lakes (paper §4.7, inference branch).
 
     It keeps each lake's visit mask and sample map (the latest value at each sampled water cell,
-    the Myopic model with radius 0) from `update`; `predict` runs the prior branch once over all B
-    lakes under ``torch.inference_mode`` on the model's device, in eval mode (the model's mode is
-    restored afterwards), and caches the map until the next `update` or `reset`. With
+    the Myopic model with radius 0) in a `SampleMap` fed by `update`, the class that also builds the
+    training data; `predict` runs the prior branch once over all B lakes under
+    ``torch.inference_mode`` on the model's device, in eval mode (the model's mode is restored
+    afterwards), and caches the map until the next `update` or `reset`. With
     ``samples=1`` (the authors' setting) each map is one prior draw; with more it is their mean,
     and `std` holds their spread as an uncertainty map. Measured cells keep the network's value,
     as the authors' (spec §4.4). Land is 0.
@@ -196,30 +197,32 @@ class VAEUNetEstimator:
         self.mask = np.asarray(mask, dtype=bool)
         self.batch = batch
         self.samples = samples
-        self.visited = np.zeros((batch, *self.mask.shape), dtype=bool)
+        self.sample_map = SampleMap(self.mask, batch)
+        """The visit mask and sample map fed to the network."""
         self.std = np.zeros((batch, *self.mask.shape), dtype=np.float32)
         self._device = next(model.parameters()).device
         self._mask = torch.tensor(self.mask, dtype=torch.float32, device=self._device)
         self._generator = torch.Generator(self._device).manual_seed(seed)
-        self._sampled = MyopicEstimator(self.mask, batch, radius=0.0)
         self._estimate: np.ndarray | None = None
+
+    @property
+    def visited(self) -> np.ndarray:
+        """(B, H, W) bool: the water cells sampled since each lake's last reset."""
+        return self.sample_map.visited
 
     def reset(self, index: np.ndarray) -> None:
         """Forget the samples of the lakes in `index`."""
-        self._sampled.reset(index)
-        self.visited[index] = False
+        self.sample_map.reset(index)
         self._estimate = None
 
     def update(self, rows: np.ndarray, cols: np.ndarray, values: np.ndarray, valid: np.ndarray) -> None:
         """Add this step's samples, (B, K) arrays in time order along K."""
-        self._sampled.update(rows, cols, values, valid)
-        ok = valid & self.mask[rows, cols]
-        self.visited[np.nonzero(ok)[0], rows[ok], cols[ok]] = True
+        self.sample_map.update(rows, cols, values, valid)
         self._estimate = None
 
     def observation(self) -> np.ndarray:
-        """The network input (B, 2, H, W) float32: visit mask and sample map."""
-        return np.stack([self.visited.astype(np.float32), self._sampled.predict()], axis=1)
+        """The network input (B, 2, H, W) float32: visit mask and sample map (`SampleMap.observation`)."""
+        return self.sample_map.observation()
 
     def predict(self) -> np.ndarray:
         """The current estimate (B, H, W) float32; the same array until the next update or reset."""

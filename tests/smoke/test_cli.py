@@ -99,3 +99,12 @@ def test_bench_env_prints_json_last_line():
     for key in ("agent_steps_per_s", "env_steps_per_s", "batch", "n_agents", "threads", "estimator", "map"):
         assert key in data
     assert data["batch"] == 4 and data["agent_steps_per_s"] > 0
+
+
+def test_train_never_overwrites_a_run_folder(tmp_path):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / "config.yaml").write_text("kept: true\n")
+    result = run("train", "--config", "configs/smoke.yaml", "-o", str(run_dir))
+    assert result.returncode == 2 and f"--resume {run_dir}" in result.stderr
+    assert (run_dir / "config.yaml").read_text() == "kept: true\n" and [p.name for p in run_dir.iterdir()] == ["config.yaml"]

@@ -1,0 +1,137 @@
+"""The VAE-UNet's training loop: Adam on Eq. 12 over a dataset split, validation MSE through the prior branch."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from distpatrol.config.schema import VAEConfig
+from distpatrol.importance.dataset import DatasetError
+from distpatrol.importance.dataset_split import DatasetSplit
+from distpatrol.importance.missions import BENCHMARKS
+from distpatrol.models.vae_loss import PAPER_WEIGHTS, VAELoss
+from distpatrol.models.vae_unet import VAEUNet
+
+#: Adam learning rates of the paper's Table 3, per benchmark (WQP = shekel).
+PAPER_LR = {"algae_bloom": 2.8e-3, "shekel": 1.4e-3}
+
+
+@dataclass(frozen=True)
+class VAEHyper:
+    """The tuned quantities of Table 3: the learning rate and the loss weights (beta0, beta1, beta2) of Eq. 12."""
+
+    lr: float
+    recon_weight: float
+    kl_weight: float
+    perceptual_weight: float
+
+    @classmethod
+    def resolve(cls, vae: VAEConfig, benchmark: str) -> VAEHyper:
+        """The config's values, each null one taken from Table 3 for `benchmark` (a dynamic algae bloom uses the static one's)."""
+        base = BENCHMARKS[benchmark][0]
+        b0, b1, b2 = PAPER_WEIGHTS[base]
+        return cls(_given(vae.lr, PAPER_LR[base]), _given(vae.recon_weight, b0), _given(vae.kl_weight, b1),
+                   _given(vae.perceptual_weight, b2))
+
+
+def pick_device(name: str) -> torch.device:
+    """'auto' (CUDA when present), 'cpu' or 'cuda'."""
+    return torch.device("cuda" if name == "auto" and torch.cuda.is_available() else "cpu" if name == "auto" else name)
+
+
+class VAETrainer:
+    """A VAE-UNet, its loss and Adam, over a training and a validation split of one dataset.
+
+    Each epoch visits every training sample once in an order drawn from (seed, epoch), with the
+    posterior noise seeded the same way, so an epoch is reproducible whether or not the run was
+    resumed. A last batch of one sample is skipped (BatchNorm needs two). `validate` runs the prior
+    branch in eval mode with a fixed noise seed, as the estimator does at inference.
+    """
+
+    def __init__(
+        self,
+        *,
+        model: VAEUNet,
+        hyper: VAEHyper,
+        perceptual: str,
+        train: DatasetSplit,
+        val: DatasetSplit,
+        batch_size: int,
+        seed: int,
+        device: torch.device,
+    ):
+        if len(val) == 0:
+            raise DatasetError("the dataset has no validation ground truths; make one with --val >= 1")
+        self.model = model.to(device)
+        self.hyper = hyper
+        self.train, self.val = train, val
+        self.batch_size = batch_size
+        self.seed = seed
+        self.device = device
+        self.loss = VAELoss(train.mask, recon_weight=hyper.recon_weight, kl_weight=hyper.kl_weight,
+                            perceptual_weight=hyper.perceptual_weight, perceptual=perceptual).to(device)
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=hyper.lr)
+        self._mask = torch.tensor(train.mask, dtype=torch.float32, device=device)
+
+    def train_epoch(self, epoch: int, on_batch: Callable[[int, float], None] | None = None) -> dict[str, float]:
+        """One pass over the training split; the sample-weighted mean of each loss term, samples and seconds.
+
+        `on_batch(samples so far, batch loss)` is called after every update.
+        """
+        t0 = time.perf_counter()
+        self.model.train()
+        order = np.random.default_rng([self.seed, epoch]).permutation(len(self.train))
+        torch.manual_seed(int(np.random.SeedSequence([self.seed, epoch]).generate_state(1)[0]))
+        sums, seen = np.zeros(4), 0
+        for start in range(0, len(order), self.batch_size):
+            index = order[start : start + self.batch_size]
+            if len(index) < 2:
+                continue
+            obs, truth = (torch.from_numpy(a).to(self.device) for a in self.train.batch(index))
+            terms = self.loss(self.model(obs, truth, self._mask), truth)
+            self.optimizer.zero_grad(set_to_none=True)
+            terms.total.backward()
+            self.optimizer.step()
+            sums += len(index) * np.array([t.item() for t in terms])
+            seen += len(index)
+            if on_batch is not None:
+                on_batch(seen, float(terms.total.item()))
+        means = sums / max(seen, 1)
+        return {"loss": means[0], "recon": means[1], "kl": means[2], "perceptual": means[3], "samples": seen,
+                "seconds": time.perf_counter() - t0}
+
+    def predict(self, obs: np.ndarray, generator_seed: int | None = None) -> np.ndarray:
+        """Prior-branch predictions (n, H, W) of observations (n, 2, H, W), in eval mode, masked to water."""
+        generator = torch.Generator(self.device).manual_seed(self.seed if generator_seed is None else generator_seed)
+        training = self.model.training
+        self.model.eval()
+        try:
+            with torch.inference_mode():
+                mean, _ = self.model.imagine(torch.from_numpy(obs).to(self.device), 1, self._mask, generator)
+        finally:
+            self.model.train(training)
+        return mean.cpu().numpy()
+
+    def validate(self) -> float:
+        """MSE over the water cells of every validation sample, one prior draw each (fixed noise seed)."""
+        generator = torch.Generator(self.device).manual_seed(self.seed)
+        water = torch.from_numpy(self.val.mask).to(self.device)
+        total, count = 0.0, 0
+        self.model.eval()
+        with torch.inference_mode():
+            for start in range(0, len(self.val), self.batch_size):
+                obs, truth = (torch.from_numpy(a).to(self.device)
+                              for a in self.val.batch(np.arange(start, min(start + self.batch_size, len(self.val)))))
+                mean, _ = self.model.imagine(obs, 1, self._mask, generator)
+                total += float(((mean - truth) ** 2)[:, water].sum())
+                count += len(obs) * int(water.sum())
+        self.model.train()
+        return total / count
+
+
+def _given(value: float | None, default: float) -> float:
+    return default if value is None else value
