@@ -5,7 +5,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +12,7 @@ from scipy import stats
 
 from distpatrol.config.load import dump_config
 from distpatrol.importance.compare import ERRORS, FRACTIONS, Comparison
+from distpatrol.viz.tables import write_rows
 
 #: Columns of errors.csv: one row per model, episode and step (0 = at reset) while the mission runs.
 ERROR_COLUMNS = ("model", "episode", "seed", "step", "samples", *ERRORS)
@@ -97,9 +97,9 @@ def write_report(comp: Comparison, out: Path, cfg) -> dict:
     tables, tests = table_rows(comp), wilcoxon_rows(comp)
     files = {
         "errors": _write_errors(out / "errors.csv", comp),
-        "tables_csv": _write_rows(out / "tables.csv", TABLE_COLUMNS, tables),
-        "wilcoxon": _write_rows(out / "wilcoxon.csv", WILCOXON_COLUMNS, tests),
-        "update_times_csv": _write_rows(out / "update_times.csv", TIME_COLUMNS, _time_rows(comp)),
+        "tables_csv": write_rows(out / "tables.csv", TABLE_COLUMNS, tables),
+        "wilcoxon": write_rows(out / "wilcoxon.csv", WILCOXON_COLUMNS, tests),
+        "update_times_csv": write_rows(out / "update_times.csv", TIME_COLUMNS, _time_rows(comp)),
         "errors_png": render_errors(
             out / "errors.png", {m: {k: curve(comp.errors[m][k]) for k in ("rmse", "weighted_rmse")} for m in comp.models},
             title=title,
@@ -161,15 +161,6 @@ def _write_errors(path: Path, comp: Comparison) -> Path:
             for e, (seed, length) in enumerate(zip(comp.seeds, comp.lengths, strict=True)):
                 for t in range(int(length) + 1):
                     writer.writerow([m, e, int(seed), t, int(comp.samples[m][e, t]), *(repr(float(v)) for v in table[e, t])])
-    return path
-
-
-def _write_rows(path: Path, columns: Sequence[str], rows: list[dict]) -> Path:
-    """A CSV of dict rows with the given header."""
-    with path.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=columns)
-        writer.writeheader()
-        writer.writerows(rows)
     return path
 
 

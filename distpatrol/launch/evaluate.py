@@ -21,6 +21,7 @@ from distpatrol.evaluation.runner import MethodLog, run_paired
 from distpatrol.evaluation.stats import SUMMARY_METRICS, coverage_density, step_curve, summarise, wilcoxon_table
 from distpatrol.launch.envs import make_vec_env
 from distpatrol.maps import load_lake
+from distpatrol.viz.tables import write_rows
 
 #: Columns of steps.csv: one row per method, episode and step (0 = at reset) while the episode runs.
 STEP_COLUMNS = ("method", "episode", "seed", "step", *METRICS)
@@ -92,8 +93,8 @@ def evaluate(
     }
     per_method = summarise(logs)
     tests = wilcoxon_table(logs)
-    files["summary_csv"] = _write_rows(out / "summary.csv", SUMMARY_COLUMNS, _summary_rows(per_method, specs))
-    files["wilcoxon"] = _write_rows(out / "wilcoxon.csv", WILCOXON_COLUMNS, tests)
+    files["summary_csv"] = write_rows(out / "summary.csv", SUMMARY_COLUMNS, _summary_rows(per_method, specs))
+    files["wilcoxon"] = write_rows(out / "wilcoxon.csv", WILCOXON_COLUMNS, tests)
     summary = {
         "map": cfg.env.map,
         "benchmark": cfg.env.benchmark,
@@ -132,15 +133,6 @@ def _write_steps(path: Path, logs: dict[str, MethodLog]) -> Path:
             for e, seed in enumerate(g.seeds):
                 for t in np.flatnonzero(~np.isnan(g.steps["score"][e])):
                     writer.writerow([method, e, int(seed), int(t), *(repr(float(v)) for v in table[e, t])])
-    return path
-
-
-def _write_rows(path: Path, columns: Sequence[str], rows: list[dict]) -> Path:
-    """A CSV of dict rows with the given header."""
-    with path.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=columns)
-        writer.writeheader()
-        writer.writerows(rows)
     return path
 
 

@@ -26,15 +26,28 @@ def _colours(n: int) -> np.ndarray:
 
 def render_mission(path: Path, curves: Mapping[str, Mapping[str, tuple[np.ndarray, np.ndarray]]], *, title: str) -> Path:
     """Score and R² against the step: curves[method][metric] = (mean, CI half-width), a line and band each."""
-    fig, axes = plt.subplots(1, len(MISSION_PANELS), figsize=(12, 4.4), constrained_layout=True)
-    for ax, (key, label) in zip(axes, MISSION_PANELS):
+    return render_curves(path, curves, MISSION_PANELS, title=title, xlabel="step")
+
+
+def render_curves(
+    path: Path, curves: Mapping[str, Mapping[str, tuple[np.ndarray, np.ndarray]]], panels: tuple, *, title: str,
+    xlabel: str, from_zero: bool = False,
+) -> Path:
+    """One panel per (metric key, label) of `panels`: each method's mean over the mission with its CI band.
+
+    curves[method][metric] = (mean, CI half-width), indexed by step; `from_zero` starts the y axes at 0.
+    """
+    fig, axes = plt.subplots(1, len(panels), figsize=(12, 4.4), constrained_layout=True)
+    for ax, (key, label) in zip(axes, panels, strict=True):
         for colour, (method, by_metric) in zip(_colours(len(curves)), curves.items()):
             mean, half = by_metric[key]
             x = np.arange(len(mean))
             ax.plot(x, mean, color=colour, lw=1.5, label=method)
             ax.fill_between(x, mean - half, mean + half, color=colour, alpha=0.25, lw=0)
-        ax.set_xlabel("step")
+        ax.set_xlabel(xlabel)
         ax.set_ylabel(label)
+        if from_zero:
+            ax.set_ylim(bottom=0)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
     fig.suptitle(title, fontsize=11)

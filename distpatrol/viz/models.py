@@ -11,6 +11,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from distpatrol.viz.evaluation import render_curves  # noqa: E402
+
 #: Panels of the error plot: metric key and axis label (paper Fig. 7).
 ERROR_PANELS = (("rmse", "RMSE"), ("weighted_rmse", "weighted RMSE"))
 #: Bins of M in the update-time plot.
@@ -19,23 +21,7 @@ TIME_BINS = 20
 
 def render_errors(path: Path, curves: Mapping[str, Mapping[str, tuple[np.ndarray, np.ndarray]]], *, title: str) -> Path:
     """RMSE and weighted RMSE against the measurement step: curves[model][metric] = (mean, CI half-width)."""
-    fig, axes = plt.subplots(1, len(ERROR_PANELS), figsize=(12, 4.4), constrained_layout=True)
-    for ax, (key, label) in zip(axes, ERROR_PANELS, strict=True):
-        for i, (model, by_metric) in enumerate(curves.items()):
-            colour = f"C{i % 10}"
-            mean, half = by_metric[key]
-            x = np.arange(len(mean))
-            ax.plot(x, mean, color=colour, lw=1.5, label=model)
-            ax.fill_between(x, mean - half, mean + half, color=colour, alpha=0.25, lw=0)
-        ax.set_xlabel("measurement step")
-        ax.set_ylabel(label)
-        ax.set_ylim(bottom=0)
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.suptitle(title, fontsize=11)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return render_curves(path, curves, ERROR_PANELS, title=title, xlabel="measurement step", from_zero=True)
 
 
 def render_update_times(path: Path, times: Mapping[str, tuple[np.ndarray, np.ndarray]], *, title: str) -> Path:

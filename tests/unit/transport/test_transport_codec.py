@@ -324,9 +324,16 @@ def test_random_bytes_decode_or_raise_decode_error(data, which):
     cut=st.one_of(st.none(), st.integers(0, 2**20)),
 )
 def test_mutated_messages_decode_or_raise_decode_error(which, edits, cut):
-    data = bytearray(VALID[which])
+    data = mutate(VALID[which], edits, cut)
+    for decoder in DECODERS:
+        _decode_or_reject(decoder, data)
+
+
+def mutate(message: bytes, edits, cut, targets: list[int] | None = None) -> bytes:
+    """`message` with each (position, value, op) edit applied, at `targets[position]` when given, then cut."""
+    data = bytearray(message)
     for position, value, op in edits:
-        i = position % (len(data) + 1)
+        i = targets[position % len(targets)] if targets else position % (len(data) + 1)
         if op == "insert":
             data.insert(i, value)
         elif i < len(data):
@@ -336,8 +343,7 @@ def test_mutated_messages_decode_or_raise_decode_error(which, edits, cut):
                 del data[i]
     if cut is not None:
         data = data[: cut % (len(data) + 1)]
-    for decoder in DECODERS:
-        _decode_or_reject(decoder, bytes(data))
+    return bytes(data)
 
 
 @settings(max_examples=200, deadline=None)
@@ -633,22 +639,11 @@ def test_ints_out_of_range_are_refused_as_the_msgpack_path_refuses_them(field, v
     cut=st.one_of(st.none(), st.integers(0, 2**20)),
 )
 def test_mutated_step_batches_get_the_msgpack_paths_outcome(rows, edits, in_header, cut):
-    data = bytearray(CODEC.encode_step_batch(random_batch(seed=rows, rows=rows)))
+    data = CODEC.encode_step_batch(random_batch(seed=rows, rows=rows))
     layout = CODEC._step_layout(rows)
     # Most bytes are array data: aim half the edits at the constant pieces and the ints, where the layout lives.
     targets = [at + i for piece, at in layout.consts for i in range(len(piece))] + list(range(layout.end, len(data)))
-    for position, value, op in edits:
-        i = targets[position % len(targets)] if in_header else position % (len(data) + 1)
-        if op == "insert":
-            data.insert(i, value)
-        elif i < len(data):
-            if op == "set":
-                data[i] = value
-            else:
-                del data[i]
-    if cut is not None:
-        data = data[: cut % (len(data) + 1)]
-    _same_outcome(bytes(data))
+    _same_outcome(mutate(data, edits, cut, targets if in_header else None))
 
 
 @pytest.mark.parametrize("field, byte, value", [
