@@ -14,9 +14,11 @@ except `--router`, which says how the roles on different nodes reach each other 
     --router auto            (default) open a Zenoh router in this process, listening on this
                              node's address, and run every role in client mode through it; the
                              router lives exactly as long as the run
-    --router tcp/HOST:PORT   use a router that runs already (zenohd with deploy/zenoh/router.json5)
-    --router none            peer mode: the replay service and the learner listen on this node's
-                             address (transport.host), so they must be placed on this node
+    --router tcp/HOST:PORT   use a router that runs already (zenohd with deploy/zenoh/router.json5;
+                             tls/HOST:PORT with mtls-acl.json5 and the transport.tls_* keys)
+    --router none            peer mode: the replay service and the learner listen on the address
+                             of whatever node Ray puts them on (transport.host=auto) and the
+                             other roles dial what they report
 
 Before the given overrides (which win) it puts `backend=ray ray.address=auto` and the transport
 keys above. "This node's address" is DISTPATROL_NODE_IP when set, otherwise the address this
@@ -100,10 +102,10 @@ def transport_overrides(router: str, node_ip: str, router_port: int = ROUTER_POR
         endpoint = f"tcp/{node_ip}:{router_port}"
         return ["transport.mode=client", f"transport.router={endpoint}"], endpoint
     if router == "none":
-        return ["transport.mode=peer", f"transport.host={node_ip}"], None
-    if router.startswith("tcp/"):
+        return ["transport.mode=peer", "transport.host=auto"], None
+    if router.startswith(("tcp/", "tls/")):
         return ["transport.mode=client", f"transport.router={router}"], None
-    raise SystemExit(f"entrypoint: --router {router!r}: expected auto, none or tcp/HOST:PORT")
+    raise SystemExit(f"entrypoint: --router {router!r}: expected auto, none, tcp/HOST:PORT or tls/HOST:PORT")
 
 
 def node_ip() -> str:

@@ -2,10 +2,27 @@
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 
 from distpatrol.config.errors import Invalid
 from distpatrol.config.fields import param
+
+#: Bind addresses that listen on every interface of a machine.
+WILDCARD_HOSTS = frozenset({"0.0.0.0", "::", "[::]"})
+
+_HOST = re.compile(r"auto|\[?[0-9A-Fa-f:.]+\]?|[A-Za-z0-9.-]+")
+
+
+def check_host(key: str, host: str, allow_wildcard: bool, opt_in: str) -> None:
+    """Invalid(key) unless `host` is auto, an address or a host name, and a wildcard only with the `opt_in` key set."""
+    if not _HOST.fullmatch(host):
+        raise Invalid(key, f"expected auto, an IP address or a host name, got {host!r}")
+    if host in WILDCARD_HOSTS and not allow_wildcard:
+        raise Invalid(
+            key, f"{host} listens on every interface, public ones included; set {opt_in}: true if that is "
+            "what you mean (behind a firewall), or use auto for this node's address",
+        )
 
 
 @dataclass(frozen=True)
@@ -199,17 +216,29 @@ class TransportConfig:
     """The data plane: transitions, samples, priorities and parameters between roles (Zenoh or in-process)."""
 
     kind: str = param("auto", choices=("auto", "zenoh", "loopback"))
-    """zenoh: sessions over TCP; loopback: in-process delivery (backend local only); auto: loopback for local, zenoh for ray."""
+    """zenoh: sessions over TCP or TLS; loopback: in-process delivery (backend local only); auto: loopback for local, zenoh for ray."""
     mode: str = param("peer", choices=("peer", "client"))
     """peer: roles connect to each other's listeners; client: every role connects to `router`."""
     host: str = "127.0.0.1"
-    """Address the replay service and the learner listen on (a node address on a cluster)."""
+    """Address the replay service and the learner listen on; auto: each its own node's address (Ray's node IP, 127.0.0.1 for backend local)."""
+    allow_wildcard: bool = False
+    """Allow a wildcard transport.host (0.0.0.0, [::]), which listens on every interface, public ones included."""
     replay_port: int = param(0, ge=0, le=65535)
-    """TCP port of the replay service's listener; 0 picks a free one at launch."""
+    """TCP port of the replay service's listener; 0 picks a free one on its node."""
     learner_port: int = param(0, ge=0, le=65535)
-    """TCP port of the learner's listener; 0 picks a free one at launch."""
+    """TCP port of the learner's listener; 0 picks a free one on its node."""
     router: str = ""
-    """client mode: the router's endpoint, tcp/<host>:<port>."""
+    """client mode: the router's endpoint, tcp/<host>:<port> (tls/<host>:<port> with protocol tls)."""
+    protocol: str = param("tcp", choices=("tcp", "tls"))
+    """Link protocol of every endpoint: tcp, or tls (needs tls_root_ca, and tls_certificate/tls_private_key to listen)."""
+    tls_root_ca: str = ""
+    """protocol tls: PEM file of the CA whose certificates the sessions accept (one CA of your own)."""
+    tls_certificate: str = ""
+    """protocol tls: PEM file of this role's certificate; {role} becomes replay, learner, worker or driver."""
+    tls_private_key: str = ""
+    """protocol tls: PEM file of the private key of tls_certificate (mode 0600); {role} as there."""
+    mtls: bool = False
+    """protocol tls: mutual TLS; listeners refuse sessions without a certificate of tls_root_ca, and every role presents its own."""
     shared_memory: bool = False
     """Let Zenoh move large messages through shared memory between processes of one host."""
     max_message_mb: float = param(64.0, gt=0.0)
@@ -221,8 +250,24 @@ class TransportConfig:
 
     def check(self) -> None:
         """Cross-field rules."""
+        check_host("host", self.host, self.allow_wildcard, "transport.allow_wildcard")
         if self.mode == "client" and not self.router:
-            raise Invalid("router", "client mode needs the router's endpoint, e.g. tcp/127.0.0.1:7447")
+            raise Invalid("router", f"client mode needs the router's endpoint, e.g. {self.protocol}/127.0.0.1:7447")
+        if self.router and not self.router.startswith(f"{self.protocol}/"):
+            raise Invalid("router", f"expected a {self.protocol}/<host>:<port> endpoint (transport.protocol), got {self.router!r}")
+        if self.protocol == "tcp":
+            named = [k for k in ("tls_root_ca", "tls_certificate", "tls_private_key", "mtls") if getattr(self, k)]
+            if named:
+                raise Invalid(named[0], "applies to protocol tls only: set transport.protocol: tls")
+            return
+        if not self.tls_root_ca:
+            raise Invalid("tls_root_ca", "protocol tls needs the PEM file of the CA that signs the roles' certificates")
+        if bool(self.tls_certificate) != bool(self.tls_private_key):
+            missing = "tls_private_key" if self.tls_certificate else "tls_certificate"
+            raise Invalid(missing, "tls_certificate and tls_private_key go together")
+        if not self.tls_certificate and (self.mtls or self.mode == "peer"):
+            why = "mtls" if self.mtls else "peer mode (the replay service and the learner listen)"
+            raise Invalid("tls_certificate", f"{why} needs each role's certificate and key")
 
 
 @dataclass(frozen=True)
@@ -256,9 +301,15 @@ class MetricsConfig:
     enabled: bool = True
     """Serve /metrics from every role."""
     host: str = "127.0.0.1"
-    """Address the metric endpoints listen on."""
+    """Address the metric endpoints listen on; auto: each role's own node address (what prometheus_targets.json then lists)."""
+    allow_wildcard: bool = False
+    """Allow a wildcard metrics.host (0.0.0.0, [::]); the targets file then lists each node's address."""
     port: int = param(0, ge=0, le=65535)
     """Port of the driver's endpoint; roles take the next ones. 0: free ports."""
+
+    def check(self) -> None:
+        """Cross-field rules."""
+        check_host("host", self.host, self.allow_wildcard, "metrics.allow_wildcard")
 
 
 @dataclass(frozen=True)

@@ -17,32 +17,14 @@ from distpatrol.config.load import dump_config
 from distpatrol.config.schema import ExperimentConfig
 from distpatrol.launch.local import TrainLog, resumed_log
 from distpatrol.launch.progress import Progress
-from distpatrol.launch.ray_backend import RayRoles, start_ray, stop_ray, wait
+from distpatrol.launch.ray_backend import RayRoles, node_ip, start_ray, stop_ray, wait
 from distpatrol.launch.signals import StopRequest
 from distpatrol.launch.roles import env_facts, make_codec, make_keys, open_transport
+from distpatrol.launch.wiring import metrics_hosts, plan_connects
 from distpatrol.metrics.exporter import MetricsServer, write_targets
 from distpatrol.transport.codec import DecodeError
-from distpatrol.transport.endpoints import free_tcp_endpoint
 
 TARGETS_FILE = "prometheus_targets.json"
-
-
-def plan_endpoints(cfg: ExperimentConfig) -> dict[str, list[str]]:
-    """Listen and connect endpoints of each role: the replay service and the learner listen, the rest connect."""
-    t = cfg.transport
-    if t.mode == "client":
-        empty: dict[str, list[str]] = {}
-        for role in ("replay", "learner", "worker", "driver"):
-            empty[f"{role}_listen"], empty[f"{role}_connect"] = [], [t.router]
-        return empty
-    replay = f"tcp/{t.host}:{t.replay_port}" if t.replay_port else free_tcp_endpoint(t.host)
-    learner = f"tcp/{t.host}:{t.learner_port}" if t.learner_port else free_tcp_endpoint(t.host)
-    return {
-        "replay_listen": [replay], "replay_connect": [],
-        "learner_listen": [learner], "learner_connect": [replay],
-        "worker_listen": [], "worker_connect": [replay, learner],
-        "driver_listen": [], "driver_connect": [learner],
-    }
 
 
 class WeightsFollower:
@@ -87,7 +69,6 @@ def train_distributed(
     out.mkdir(parents=True, exist_ok=True)
     text = dump_config(cfg)
     (out / "config.yaml").write_text(text)
-    endpoints = plan_endpoints(cfg)
     record = TrainLog()
     t = cfg.train
     started_ray = start_ray(cfg, out)
@@ -95,17 +76,23 @@ def train_distributed(
     stats: dict = {}
     try:
         with StopRequest() as stop:
-            roles = RayRoles(cfg, text, endpoints)
+            roles = RayRoles(cfg, text)
+            for info in (roles.replay_info, roles.learner_info):
+                if info["endpoints"]:
+                    print(f"[train] {info['role']} on node {info['node']} listens on {', '.join(info['endpoints'])}", file=log)
             if resume is not None:
                 counters = roles.learner.call("restore", str(resume))
                 record = resumed_log(out, counters["episodes"])
-                for worker, saved in zip(roles.workers, counters["workers"]):
+                for worker, saved in zip(roles.workers, counters["workers"], strict=False):
                     if saved is not None:  # None: the worker was down at every checkpoint
                         worker.call("restore", saved)
-            driver = open_transport(cfg, listen=endpoints["driver_listen"], connect=endpoints["driver_connect"])
+            driver = open_transport(cfg, connect=plan_connects(cfg, "driver", roles.reported), role="driver")
             follower = WeightsFollower(cfg, driver)
             if cfg.metrics.enabled:
-                metrics = MetricsServer("driver", "0", lambda: stats.get("driver", {}), host=cfg.metrics.host, port=cfg.metrics.port)
+                bind, shown = metrics_hosts(cfg, node_ip())
+                metrics = MetricsServer(
+                    "driver", "0", lambda: stats.get("driver", {}), host=bind, port=cfg.metrics.port, advertise=shown
+                )
                 _write_targets(out, metrics, roles)
             for role in roles.all:
                 role.start_run()

@@ -10,6 +10,7 @@ import torch
 
 from distpatrol.config.schema import ExperimentConfig
 from distpatrol.launch.roles import env_facts, make_env_actor, make_learner_actor, make_replay_service, open_transport
+from distpatrol.launch.wiring import LOCAL_NODE, metrics_hosts, plan_listeners, reported_endpoints
 from distpatrol.metrics.exporter import MetricsServer
 
 #: Role methods the driver may call, per role.
@@ -32,13 +33,27 @@ class HostedRole:
     Workers use one torch thread (they run beside the learner on few CPUs); the learner uses
     learner.threads. A worker waits for its peers before publishing, so no message goes out
     before the replay service subscribes.
+
+    `node_ip` is the address of the node this process runs on. With `listen` None the role
+    plans its own listeners there (transport.host, auto included; see wiring.plan_listeners);
+    `describe` reports the endpoints the other roles must dial, and the metrics address.
     """
 
-    def __init__(self, role: str, cfg: ExperimentConfig, ident: int, *, listen: list[str], connect: list[str]):
+    def __init__(
+        self, role: str, cfg: ExperimentConfig, ident: int, *, listen: list[str] | None = None, connect: list[str],
+        node_ip: str = LOCAL_NODE,
+    ):
         if role not in CALLS:
             raise ValueError(f"unknown role {role!r}; known: {', '.join(CALLS)}")
-        self.name, self.cfg, self.ident = role, cfg, ident
-        self.transport = open_transport(cfg, listen=listen, connect=connect)
+        self.name, self.cfg, self.ident, self.node_ip = role, cfg, ident, node_ip
+        if listen is None:
+            planned = plan_listeners(cfg, role, node_ip)
+            listen, self.endpoints = list(planned.bind), list(planned.reported)
+        else:
+            self.endpoints = list(reported_endpoints(listen, node_ip))
+        if cfg.transport.mode == "client":  # open_transport connects to the router and listens nowhere
+            self.endpoints = []
+        self.transport = open_transport(cfg, listen=listen, connect=connect, role=role)
         self._closed = threading.Event()
         self._idle = threading.Event()
         self._idle.set()
@@ -50,12 +65,17 @@ class HostedRole:
         else:
             torch.set_num_threads(1)
             self.role = make_env_actor(cfg, ident, self.transport, facts=facts)
-        m = cfg.metrics
-        self.metrics = MetricsServer(role, str(ident), self.role.stats, host=m.host, port=0) if m.enabled else None
+        self.metrics = None
+        if cfg.metrics.enabled:
+            bind, shown = metrics_hosts(cfg, node_ip)
+            self.metrics = MetricsServer(role, str(ident), self.role.stats, host=bind, port=0, advertise=shown)
 
     def describe(self) -> dict:
-        """The role and its metrics endpoint (a Prometheus file_sd entry), if any."""
-        return {"role": self.name, "id": self.ident, "metrics": self.metrics.target if self.metrics else None}
+        """The role, its node, the endpoints it listens on as others dial them, and its metrics endpoint (file_sd entry)."""
+        return {
+            "role": self.name, "id": self.ident, "node": self.node_ip, "endpoints": self.endpoints,
+            "metrics": self.metrics.target if self.metrics else None,
+        }
 
     def run(self) -> int:
         """The role's loop; returns when closed (the replay service only serves, so it just waits)."""

@@ -19,6 +19,8 @@ from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy  # n
 
 from distpatrol.config.load import parse_config  # noqa: E402
 from distpatrol.config.schema import ExperimentConfig  # noqa: E402
+from distpatrol.launch.wiring import plan_connects  # noqa: E402
+
 
 def start_ray(cfg: ExperimentConfig, run_dir: Path) -> bool:
     """Join the cluster at ray.address, or start an embedded Ray; returns whether this call started it.
@@ -52,21 +54,27 @@ def stop_ray(started: bool) -> None:
         ray.shutdown()
 
 
+def node_ip() -> str:
+    """The address of the Ray node this process (the driver or an actor) runs on, as the cluster knows it."""
+    return ray.util.get_node_ip_address()
+
+
 class RoleHost:
     """Hosts one role inside a Ray actor process: builds it from the config text, serves its metrics.
 
     Every method takes and returns plain values (str, int, float, JSON text), so nothing of ours
-    needs pickling; the data itself moves over Zenoh.
+    needs pickling; the data itself moves over Zenoh. `listen` None: the role listens where the
+    config says, on the node Ray placed it on (transport.host auto: that node's address).
     """
 
-    def __init__(self, role: str, config_text: str, ident: int, listen: list[str], connect: list[str]):
+    def __init__(self, role: str, config_text: str, ident: int, listen: list[str] | None, connect: list[str]):
         from distpatrol.launch.hosted import HostedRole
 
         cfg = parse_config(ExperimentConfig, config_text, source="driver config")
-        self.hosted = HostedRole(role, cfg, ident, listen=listen, connect=connect)
+        self.hosted = HostedRole(role, cfg, ident, listen=listen, connect=connect, node_ip=node_ip())
 
     def ready(self) -> str:
-        """JSON: the role's metrics endpoint (once constructed)."""
+        """JSON: the role's node, the endpoints it listens on and its metrics endpoint (once constructed)."""
         return json.dumps(self.hosted.describe())
 
     def run(self) -> int:
@@ -123,9 +131,14 @@ class RemoteRole:
 
 
 class RayRoles:
-    """Places the replay service, the learner and the env workers as Ray actors in one placement group."""
+    """Places the replay service, the learner and the env workers as Ray actors in one placement group.
 
-    def __init__(self, cfg: ExperimentConfig, config_text: str, endpoints: dict[str, list[str]]):
+    Each role binds on its own node and reports its endpoints from `ready()`: the replay service is
+    placed and ready first, the learner dials what it reported, and the workers dial both
+    (`reported`, which the driver dials too). A worker Ray restarts gets the same endpoints.
+    """
+
+    def __init__(self, cfg: ExperimentConfig, config_text: str):
         r = cfg.ray
         bundles = [{"CPU": r.replay_cpus}, {"CPU": r.learner_cpus, **({"GPU": r.learner_gpus} if r.learner_gpus else {})}]
         bundles += [{"CPU": r.worker_cpus} for _ in range(cfg.train.workers)]
@@ -133,17 +146,21 @@ class RayRoles:
         ray.get(self.group.ready(), timeout=60)
         host = ray.remote(RoleHost)
 
+        self.reported: dict[str, list[str]] = {}
+
         def place(index: int, cpus: float, gpus: float, restarts: int, name: str, ident: int) -> RemoteRole:
             handle = host.options(
                 num_cpus=cpus, num_gpus=gpus, max_restarts=restarts, max_concurrency=4,
                 scheduling_strategy=PlacementGroupSchedulingStrategy(self.group, placement_group_bundle_index=index),
-            ).remote(name, config_text, ident, endpoints[f"{name}_listen"], endpoints[f"{name}_connect"])
+            ).remote(name, config_text, ident, None, plan_connects(cfg, name, self.reported))
             return RemoteRole(name, ident, handle)
 
         self.replay = place(0, r.replay_cpus, 0, 0, "replay", 0)
         self.replay_info = json.loads(ray.get(self.replay.handle.ready.remote(), timeout=120))
+        self.reported["replay"] = self.replay_info["endpoints"]
         self.learner = place(1, r.learner_cpus, r.learner_gpus, 0, "learner", 0)
         self.learner_info = json.loads(ray.get(self.learner.handle.ready.remote(), timeout=120))
+        self.reported["learner"] = self.learner_info["endpoints"]
         self.workers = [place(2 + w, r.worker_cpus, 0, r.max_restarts, "worker", w) for w in range(cfg.train.workers)]
         self.worker_info = [json.loads(i) for i in ray.get([w.handle.ready.remote() for w in self.workers], timeout=120)]
 

@@ -20,6 +20,7 @@ from distpatrol.replay.buffer import ReplayBuffer
 from distpatrol.replay.rate_limiter import check_rate_limits
 from distpatrol.replay.service import ReplayService
 from distpatrol.transport.codec import Codec, Limits
+from distpatrol.transport.endpoints import TlsFiles
 from distpatrol.transport.keys import Keys
 
 #: Worker w's environment seed is run.seed + w * WORKER_SEED_STRIDE (worker 0 keeps run.seed).
@@ -108,8 +109,18 @@ def make_learner_actor(cfg: ExperimentConfig, transport, *, prefetch: int, facts
     )
 
 
-def open_transport(cfg: ExperimentConfig, *, listen: list[str] = (), connect: list[str] = ()):
-    """The configured transport for one process: loopback (local only) or a Zenoh session."""
+def tls_files(cfg: ExperimentConfig, role: str) -> TlsFiles | None:
+    """The PEM files `role` uses with transport.protocol tls ({role} in the paths becomes its name), else None."""
+    t = cfg.transport
+    if t.protocol != "tls":
+        return None
+    return TlsFiles(
+        t.tls_root_ca, t.tls_certificate.replace("{role}", role), t.tls_private_key.replace("{role}", role), t.mtls
+    )
+
+
+def open_transport(cfg: ExperimentConfig, *, listen: list[str] = (), connect: list[str] = (), role: str = "driver"):
+    """The configured transport for one process of `role`: loopback (local only) or a Zenoh session."""
     kind = cfg.transport.kind
     if kind == "auto":
         kind = "loopback" if cfg.backend == "local" else "zenoh"
@@ -122,4 +133,6 @@ def open_transport(cfg: ExperimentConfig, *, listen: list[str] = (), connect: li
     t = cfg.transport
     if t.mode == "client":
         listen, connect = [], [t.router]
-    return ZenohTransport(mode=t.mode, listen=list(listen), connect=list(connect), shared_memory=t.shared_memory)
+    return ZenohTransport(
+        mode=t.mode, listen=list(listen), connect=list(connect), shared_memory=t.shared_memory, tls=tls_files(cfg, role)
+    )

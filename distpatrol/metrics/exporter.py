@@ -97,7 +97,7 @@ class StatsCollector:
                 continue
             if metric.kind == "histogram":
                 family = HistogramMetricFamily(PREFIX + metric.name, metric.doc, labels=labels)
-                buckets = [(_bound(le), float(n)) for le, n in zip(value["le"], value["buckets"])]
+                buckets = [(_bound(le), float(n)) for le, n in zip(value["le"], value["buckets"], strict=False)]
                 family.add_metric([self.role, self.ident], [*buckets, ("+Inf", float(value["count"]))], float(value["sum"]))
                 yield family
                 continue
@@ -127,20 +127,28 @@ def _bound(le: float) -> str:
 
 
 class MetricsServer:
-    """Serves one role's /metrics over HTTP; `port` is the one bound (a free one when asked for 0)."""
+    """Serves one role's /metrics over HTTP; `port` is the one bound (a free one when asked for 0).
 
-    def __init__(self, role: str, ident: str, stats: Callable[[], Mapping], *, host: str = "127.0.0.1", port: int = 0):
+    `advertise` is the address scrapers reach it on, when that is not `host` (a wildcard bind).
+    """
+
+    def __init__(
+        self, role: str, ident: str, stats: Callable[[], Mapping], *, host: str = "127.0.0.1", port: int = 0,
+        advertise: str | None = None,
+    ):
         self.registry = CollectorRegistry(auto_describe=False)
         self.registry.register(StatsCollector(role, ident, stats))
         ProcessCollector(namespace="distpatrol", registry=self.registry)  # CPU seconds, memory, open fds
         self.server, self.thread = start_http_server(port, addr=host, registry=self.registry)
         self.host, self.port = host, self.server.server_port
+        self.advertise = advertise or host
         self.role, self.ident = role, ident
 
     @property
     def target(self) -> dict:
         """This endpoint as a Prometheus file_sd entry."""
-        return {"targets": [f"{self.host}:{self.port}"], "labels": {"role": self.role, "id": self.ident}}
+        host = f"[{self.advertise}]" if ":" in self.advertise else self.advertise
+        return {"targets": [f"{host}:{self.port}"], "labels": {"role": self.role, "id": self.ident}}
 
     def close(self) -> None:
         """Stop serving and free the port."""

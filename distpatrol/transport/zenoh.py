@@ -1,4 +1,4 @@
-"""The Zenoh transport: one session per process over TCP on explicit endpoints (the only module that imports zenoh)."""
+"""The Zenoh transport: one session per process over TCP or TLS on explicit endpoints (the only module that imports zenoh)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from collections.abc import Callable, Sequence
 import zenoh
 
 from distpatrol.transport.base import GuardedCallbacks, reply_bytes
-from distpatrol.transport.endpoints import check_endpoint
+from distpatrol.transport.endpoints import TlsFiles, check_endpoint, split_endpoint
 
 MODES = ("peer", "client", "router")
 
@@ -58,9 +58,10 @@ class ZenohPublisher:
 class ZenohTransport(GuardedCallbacks):
     """A Transport on a Zenoh session opened by the constructor, in the process that builds it.
 
-    Multicast scouting is off and every endpoint is explicit (`tcp/<host>:<port>`); with no
-    `listen` endpoints the session listens nowhere. Shared memory between processes of one host is
-    off unless asked for (benchmarks across hosts see TCP). Callbacks and handlers run on Zenoh's
+    Multicast scouting is off and every endpoint is explicit (`tcp/<host>:<port>`, or
+    `tls/<host>:<port>` with `tls`); with no `listen` endpoints the session listens nowhere.
+    Shared memory between processes of one host is off unless asked for (benchmarks across hosts
+    see TCP). Callbacks and handlers run on Zenoh's
     threads, one thread per subscriber or queryable, so each sees its messages in order. `close`
     (also run at interpreter exit) undeclares everything and closes the session; what its
     publishers had not sent yet is lost.
@@ -75,11 +76,14 @@ class ZenohTransport(GuardedCallbacks):
         connect: endpoints this session connects to.
         shared_memory: let large messages between processes of one host go through shared memory.
         stall_timeout_s: how long a link may stay stalled before Zenoh closes it.
+        tls: the PEM files for `tls/` endpoints (then every endpoint must be one): the CA trusted,
+            this session's certificate and key, and mTLS. Peers' names are verified against
+            their certificates, and links close when a certificate expires.
     """
 
     def __init__(
         self, *, mode: str = "peer", listen: Sequence[str] = (), connect: Sequence[str] = (),
-        shared_memory: bool = False, stall_timeout_s: float = 60.0,
+        shared_memory: bool = False, stall_timeout_s: float = 60.0, tls: TlsFiles | None = None,
     ):
         super().__init__()
         if mode not in MODES:
@@ -89,6 +93,8 @@ class ZenohTransport(GuardedCallbacks):
         self.mode = mode
         self.listen = tuple(check_endpoint(e) for e in listen)
         self.connect = tuple(check_endpoint(e) for e in connect)
+        self.tls = tls
+        tls_settings = _tls_settings(self.listen + self.connect, tls, listening=bool(self.listen))
         config = zenoh.Config()
         config.insert_json5("mode", json.dumps(mode))
         config.insert_json5("scouting/multicast/enabled", "false")
@@ -99,6 +105,8 @@ class ZenohTransport(GuardedCallbacks):
         config.insert_json5(
             "transport/link/tx/queue/congestion_control/block/wait_before_close", str(round(stall_timeout_s * 1e6))
         )
+        for key, value in tls_settings.items():
+            config.insert_json5(key, json.dumps(value))
         self.closed = False
         self._lock = threading.Lock()
         self._declared: list = []
@@ -182,6 +190,33 @@ class ZenohTransport(GuardedCallbacks):
             entity = declare(key, *args, **kwargs)
             self._declared.append(entity)
         return entity
+
+
+def _tls_settings(endpoints: Sequence[str], tls: TlsFiles | None, *, listening: bool) -> dict[str, object]:
+    """Zenoh 1.x config entries for `tls` (empty for plain TCP); ValueError when endpoints and `tls` disagree."""
+    protocols = {split_endpoint(e)[0] for e in endpoints}
+    if tls is None:
+        if "tls" in protocols:
+            raise ValueError("tls/ endpoints need tls=TlsFiles(...) (the CA, and a certificate and key to listen)")
+        return {}
+    if "tcp" in protocols:
+        raise ValueError(f"with tls every endpoint must be tls/<host>:<port>, got {sorted(endpoints)}")
+    if listening and not tls.certificate:
+        raise ValueError("listening over TLS needs this session's certificate and private key")
+    tls.check_files()
+    link = "transport/link/tls/"
+    settings: dict[str, object] = {
+        "transport/link/protocols": ["tls"],  # nothing in clear, not even by a stray tcp/ locator
+        link + "root_ca_certificate": tls.root_ca,
+        link + "enable_mtls": tls.mtls,  # both ends: a connecting session sends its certificate only with it
+        link + "verify_name_on_connect": True,
+        link + "close_link_on_expiration": True,
+    }
+    if tls.certificate:
+        for side in ("listen", "connect"):
+            settings[f"{link}{side}_certificate"] = tls.certificate
+            settings[f"{link}{side}_private_key"] = tls.private_key
+    return settings
 
 
 def _poll(ready: Callable[[], bool], timeout: float, every: float = 0.01) -> bool:

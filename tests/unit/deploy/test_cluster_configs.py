@@ -139,7 +139,7 @@ def test_the_cluster_config_joins_the_cluster_and_writes_to_shared_storage():
     [
         ("auto", {"mode": "client", "router": "tcp/10.1.2.3:7447"}),
         ("tcp/zenoh-router.internal:7447", {"mode": "client", "router": "tcp/zenoh-router.internal:7447"}),
-        ("none", {"mode": "peer", "host": "10.1.2.3"}),
+        ("none", {"mode": "peer", "host": "auto"}),
     ],
 )
 def test_the_entrypoint_builds_a_train_command_distpatrol_accepts(router, expect):
