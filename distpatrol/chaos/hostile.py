@@ -56,11 +56,10 @@ def chaos_hostile(
     rng = np.random.default_rng(seed)
     pool = [_random_state(rng, lakes, n_agents, height, width, trail_length) for _ in range(POOL)]
     stream = _stream(pool, rng, n_agents)
+    corpus = _Forger(codec, rng, lakes, n_agents, limits).messages(hostile)  # made first: in memory in both phases
     clean = _feed(service, stream, valid, [])
-    rss_before = _rss_bytes()
     drops_before = service.drops.total
     inserted_before = buffer.inserted
-    corpus = _Forger(codec, rng, lakes, n_agents, limits).messages(hostile)
     mixed = _feed(service, stream, valid, corpus)
     counted = service.drops.total - drops_before
     return {
@@ -77,7 +76,7 @@ def chaos_hostile(
         "only_valid_items_in_buffer": buffer.inserted - inserted_before == mixed["transitions"],
         "dropped_by_reason": dict(service.drops.counts),
         "hostile_by_kind": dict(Counter(kind for kind, _, _ in corpus)),
-        "rss_growth_mib": round((_rss_bytes() - rss_before) / 2**20, 1),
+        "rss_growth_mib": round((mixed["peak_rss"] - clean["peak_rss"]) / 2**20, 1),
         "message_bytes": clean["bytes"] // max(clean["messages"], 1),
         "lakes": lakes,
         "n_agents": n_agents,
@@ -91,7 +90,7 @@ def _feed(service: ReplayService, batches: Iterator[StepBatch], valid: int, corp
     (kind, key or "priorities", bytes). Exceptions other than the service's counted drops are crashes.
     """
     codec, keys = service.codec, service.keys
-    out = {"seconds": 0.0, "transitions": 0, "messages": 0, "bytes": 0, "crashes": 0}
+    out = {"seconds": 0.0, "transitions": 0, "messages": 0, "bytes": 0, "crashes": 0, "peak_rss": 0}
     hostile = iter(corpus)
     fed = 0
     while chunk := [codec.encode_step_batch(b) for b in itertools.islice(batches, min(CHUNK, valid - out["messages"]))]:
@@ -112,6 +111,7 @@ def _feed(service: ReplayService, batches: Iterator[StepBatch], valid: int, corp
             except Exception:  # noqa: BLE001 - a crash of the receiver is what this counts
                 out["crashes"] += 1
         out["seconds"] += time.perf_counter() - start
+        out["peak_rss"] = max(out["peak_rss"], _rss_bytes())
         out["messages"] += len(chunk)
         out["bytes"] += sum(map(len, chunk))
     return out
