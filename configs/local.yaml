@@ -16,9 +16,10 @@ replay:
   capacity: 200000
   min_size: 5000
   n_step: 3
-  # the learner samples about one transition per inserted one, as the local loop's 1 update per step does
-  samples_per_insert: 1.0
-  error_buffer: 20000
+  # No samples-per-insert limit on backend ray yet: holding inserts in the replay service's Zenoh
+  # callbacks starves the learner's sample queries (the config check says so). backend=local keeps
+  # its fixed ratio of one update per step.
+  samples_per_insert: null
 agent:
   network: fast
   epsilon_start: 1.0

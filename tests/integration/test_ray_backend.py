@@ -101,9 +101,7 @@ def test_a_worker_and_a_learner_on_ray_match_their_local_twins(embedded_ray):
 
 
 def test_a_smoke_run_trains_and_every_message_is_accounted_for(embedded_ray, tmp_path):
-    # the rate limiter holds the workers back until the learner samples: it trains however busy the machine is
-    cfg = smoke("train.workers=2", "train.episodes=8", "train.eval_every=1000", "train.checkpoint_every=4",
-                "replay.samples_per_insert=0.25", "replay.error_buffer=64")
+    cfg = smoke("train.workers=2", "train.episodes=8", "train.eval_every=1000", "train.checkpoint_every=4")
     record = train_distributed(cfg, tmp_path)
     assert (record.final_checkpoint / "policy.safetensors").is_file()
     assert len(record.episodes) >= cfg.train.episodes
