@@ -16,10 +16,10 @@ replay:
   capacity: 200000
   min_size: 5000
   n_step: 3
-  # No samples-per-insert limit on backend ray yet: holding inserts in the replay service's Zenoh
-  # callbacks starves the learner's sample queries (the config check says so). backend=local keeps
-  # its fixed ratio of one update per step.
-  samples_per_insert: null
+  # the learner samples about one transition per inserted one: on backend ray the replay service's
+  # insert credits hold the workers back when it falls behind (backend local keeps its fixed ratio)
+  samples_per_insert: 1.0
+  error_buffer: 20000
 agent:
   network: fast
   epsilon_start: 1.0

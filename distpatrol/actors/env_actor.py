@@ -5,6 +5,7 @@ from __future__ import annotations
 import threading
 import time
 
+from distpatrol.actors.credit_gate import CreditGate
 from distpatrol.actors.worker import EnvWorker
 from distpatrol.transport.codec import Codec, DecodeError, DropCounts
 from distpatrol.transport.keys import Keys
@@ -17,13 +18,18 @@ class EnvActor:
     Weights arrive on `params/qnet` at any time (a transport thread keeps only the newest
     version); they are loaded between steps, never during one. Finished episodes queue up until
     `drain_episodes` takes them. `run` loops until `stop`; the local backend calls `step` instead.
+    With `credits` (replay.samples_per_insert set), `run` steps only while the replay service's
+    insert credits allow (CreditGate).
     """
 
-    def __init__(self, worker: EnvWorker, codec: Codec, keys: Keys, transport):
+    def __init__(self, worker: EnvWorker, codec: Codec, keys: Keys, transport, *, credits: bool = False):
         self.worker = worker
         self.codec = codec
         self.publisher = transport.publisher(keys.transitions(worker.worker_id))
         transport.subscribe(keys.params("qnet"), self._on_params)
+        self.gate = CreditGate(worker.worker_id) if credits else None
+        if self.gate is not None:
+            transport.subscribe(keys.credits, self._on_credits)
         self._newest: WeightsMsg | None = None
         self._episodes: list[dict] = []
         self._episodes_lock = threading.Lock()
@@ -45,6 +51,14 @@ class EnvActor:
         newest = self._newest
         if newest is None or msg.version > newest.version:
             self._newest = msg
+
+    def _on_credits(self, key: str, payload: bytes) -> None:
+        try:
+            credits = self.codec.decode_credits(payload)
+        except DecodeError as error:
+            self.drops.add(error.reason)
+            return
+        self.gate.on_credits(credits)
 
     def apply_weights(self) -> bool:
         """Load the newest weights received if they are newer than the acting ones."""
@@ -73,10 +87,12 @@ class EnvActor:
         return finished
 
     def run(self, max_steps: int | None = None) -> int:
-        """Start, then step until `stop` (or `max_steps`); returns the steps taken."""
+        """Start, then step until `stop` (or `max_steps`), within the insert credits if gated; returns the steps taken."""
         self.start()
         steps = 0
         while not self._stop.is_set() and (max_steps is None or steps < max_steps):
+            if self.gate is not None and not self.gate.wait(self._stop):
+                break
             self.step()
             steps += 1
         return steps
@@ -115,10 +131,13 @@ class EnvActor:
             "policy_version": self.worker.version,
             "epsilon": float(self.worker.lake_epsilon.mean()),
             "dropped": dict(self.drops.counts),
+            **({"credit_wait_s": self.gate.waited_s} if self.gate is not None else {}),
         }
 
     def _publish(self, batch: StepBatch) -> None:
         payload = self.codec.encode_step_batch(batch)
+        if self.gate is not None:  # before the put: replay's credits may name it as soon as it is out
+            self.gate.sent(batch.seq, int(batch.valid.sum()))
         self.publisher.put(payload)
         self.messages_sent += 1
         self.bytes_sent += len(payload)

@@ -415,11 +415,3 @@ class ExperimentConfig:
         """Cross-section rules."""
         if self.backend == "ray" and self.transport.kind == "loopback":
             raise Invalid("transport.kind", "backend ray runs roles in separate processes: it needs transport.kind zenoh")
-        if self.backend == "ray" and self.replay.samples_per_insert is not None:
-            # Holding inserts blocks the replay service's Zenoh callbacks, which share Zenoh's receive
-            # threads with the learner's sample queries: with every worker link held, no query gets in.
-            raise Invalid(
-                "replay.samples_per_insert",
-                "is not supported on backend ray yet (holding inserts in the Zenoh callbacks starves the learner's "
-                "sample queries and deadlocks the run): set it to null",
-            )

@@ -59,7 +59,7 @@ class HostedRole:
         self._idle.set()
         facts = env_facts(cfg)
         if role == "replay":
-            self.role = make_replay_service(cfg, self.transport, block_inserts=cfg.replay.samples_per_insert is not None, facts=facts)
+            self.role = make_replay_service(cfg, self.transport, facts=facts)
         elif role == "learner":
             self.role = make_learner_actor(cfg, self.transport, prefetch=cfg.transport.prefetch, facts=facts)
         else:
@@ -78,12 +78,9 @@ class HostedRole:
         }
 
     def run(self) -> int:
-        """The role's loop; returns when closed (the replay service only serves, so it just waits)."""
+        """The role's loop; returns when closed (the replay service serves, and publishes insert credits)."""
         self._idle.clear()
         try:
-            if self.name == "replay":
-                self._closed.wait()
-                return 0
             if self.name == "worker":
                 self.connect()
             if self.name == "learner":

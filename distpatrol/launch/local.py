@@ -55,7 +55,7 @@ def train_local(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, e
     """
     facts = env_facts(cfg)
     transport = open_transport(cfg)
-    service = make_replay_service(cfg, transport, block_inserts=False, facts=facts)
+    service = make_replay_service(cfg, transport, facts=facts)
     learner = make_learner_actor(cfg, transport, prefetch=0, facts=facts)
     actors = [make_env_actor(cfg, w, transport, facts=facts) for w in range(cfg.train.workers)]
     record = TrainLog()

@@ -77,11 +77,12 @@ def make_env_actor(cfg: ExperimentConfig, worker_id: int, transport, facts: EnvF
         worker_id=worker_id, env=env, policy=policy, agent=cfg.agent, total_episodes=cfg.train.episodes,
         n_workers=cfg.train.workers,
     )
-    return EnvActor(worker, make_codec(cfg, facts), make_keys(cfg), transport)
+    credits = cfg.replay.samples_per_insert is not None
+    return EnvActor(worker, make_codec(cfg, facts), make_keys(cfg), transport, credits=credits)
 
 
-def make_replay_service(cfg: ExperimentConfig, transport, *, block_inserts: bool, facts: EnvFacts | None = None) -> ReplayService:
-    """The replay buffer behind the transport, attached (subscribed and serving)."""
+def make_replay_service(cfg: ExperimentConfig, transport, *, facts: EnvFacts | None = None) -> ReplayService:
+    """The replay buffer behind the transport, attached (subscribed, serving, and publishing credits once run)."""
     facts = facts or env_facts(cfg)
     check_rate_limits(
         cfg.replay, batch_size=cfg.learner.batch_size, inserts_per_step=cfg.env.batch * facts.n_agents * cfg.train.workers
@@ -90,7 +91,7 @@ def make_replay_service(cfg: ExperimentConfig, transport, *, block_inserts: bool
         cfg.replay, n_agents=facts.n_agents, height=facts.height, width=facts.width,
         trail_length=facts.trail_length, gamma=cfg.learner.gamma, seed=cfg.run.seed,
     )
-    service = ReplayService(buffer, make_codec(cfg, facts), make_keys(cfg), block_inserts=block_inserts)
+    service = ReplayService(buffer, make_codec(cfg, facts), make_keys(cfg), n_workers=cfg.train.workers)
     service.attach(transport)
     return service
 

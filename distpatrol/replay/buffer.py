@@ -154,7 +154,7 @@ class ReplayBuffer:
     def add(self, batch: StepBatch) -> int:
         """Store a worker's StepBatch and insert the agent-transitions it completes.
 
-        Does not consult the rate limiter: callers gate their env steps with `can_insert`.
+        Does not consult the rate limiter: workers gate their env steps on its headroom (ReplayService.credits).
 
         Returns:
             Agent-transitions inserted.
@@ -199,10 +199,6 @@ class ReplayBuffer:
             streams.powers, storage.state_writer.generation, storage.state_writer.cursor, storage.outgoing,
             storage.transitions, storage.live, self.writer.generation, self.writer.cursor,
         )
-
-    def can_insert(self, n: int) -> bool:
-        """Whether the rate limiter lets `n` more transitions in now."""
-        return self.limiter.can_insert(n)
 
     # ------------------------------------------------------------------ reading
     def sample(self, batch_size: int, beta: float) -> Sample | None:

@@ -44,6 +44,19 @@ class RateLimiter:
             return True
         return self._deviation(self.inserted + n, self.sampled) <= self.error_buffer
 
+    def headroom(self) -> float:
+        """Transitions that may still be inserted before sampling must catch up (inf with no ratio).
+
+        Examples:
+            >>> limiter = RateLimiter(min_size=4, samples_per_insert=2.0, error_buffer=4.0)
+            >>> limiter.headroom(), limiter.insert(5), limiter.headroom()
+            (6.0, None, 1.0)
+        """
+        if self.samples_per_insert is None:
+            return float("inf")
+        most = self.min_size + (self.sampled + self.error_buffer) / self.samples_per_insert
+        return max(0.0, most - self.inserted)
+
     def can_sample(self, batch_size: int) -> bool:
         """Whether a batch of `batch_size` may be sampled now."""
         if self.inserted < self.min_size:

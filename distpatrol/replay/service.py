@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import math
 import threading
 import time
+
+import numpy as np
 
 from distpatrol.replay.buffer import ReplayBuffer
 from distpatrol.transport.codec import Codec, DecodeError, DropCounts
@@ -16,22 +19,29 @@ class ReplayService:
     Wire it with `attach(transport)`: transitions from every worker (pub/sub), sample requests
     (a queryable) and priorities (pub/sub). With the loopback transport every call runs in the
     caller's thread; with Zenoh, callbacks run on Zenoh's threads and one lock guards the buffer.
-    When `block_inserts` is set, an ingest waits while the rate limiter refuses it, which
-    back-pressures the worker through Zenoh's BLOCK congestion control.
+    A callback never waits: with a samples-per-insert ratio, `run` publishes insert credits
+    (each of `n_workers` gets an equal share of the rate limiter's headroom) and the workers hold
+    their steps (actors.credit_gate), so sample queries always get through.
     """
 
-    #: How long an ingest waits on the rate limiter between checks of `stop`.
-    WAIT_S = 0.05
+    #: Seconds between two credit messages when nothing changed (how soon a new worker hears).
+    CREDIT_HEARTBEAT_S = 0.5
+    #: Shortest time between two credit messages (at most this many seconds late after a change).
+    CREDIT_EVERY_S = 0.005
 
-    def __init__(self, buffer: ReplayBuffer, codec: Codec, keys: Keys, *, block_inserts: bool = False):
+    def __init__(self, buffer: ReplayBuffer, codec: Codec, keys: Keys, *, n_workers: int = 1):
         self.buffer = buffer
         self.codec = codec
         codec.warm_up()  # load the compiled checks before the first message, not during it
         self.keys = keys
-        self.block_inserts = block_inserts
+        self.n_workers = n_workers
+        self.gated = buffer.limiter.samples_per_insert is not None
         self.lock = threading.Lock()
-        self.sampled_cond = threading.Condition(self.lock)
-        self.stopping = False
+        self.changed = threading.Event()
+        """Set when a sample or an ingest may have changed the credits."""
+        self._stop = threading.Event()
+        self._credits = None
+        self.credits_published = 0
         self.drops = DropCounts()
         """Messages rejected, by reason (the codec's reasons, plus `duplicate` and `worker`: on another worker's key)."""
         self.messages = 0
@@ -49,6 +59,26 @@ class ReplayService:
         transport.subscribe(self.keys.transitions_all, self.ingest)
         transport.subscribe(self.keys.priorities, self.apply_priorities)
         transport.queryable(self.keys.sample, self.serve_sample)
+        if self.gated:
+            self._credits = transport.publisher(self.keys.credits)
+
+    def run(self) -> int:
+        """Publish insert credits until `stop`: soon after they change, and every heartbeat anyway."""
+        while not self._stop.is_set():
+            if self._credits is not None:
+                self._credits.put(self.credits())
+                self.credits_published += 1
+            self.changed.wait(self.CREDIT_HEARTBEAT_S)
+            self.changed.clear()
+            self._stop.wait(self.CREDIT_EVERY_S)
+        return 0
+
+    def credits(self) -> bytes:
+        """The credits message now: each worker's share of the headroom, and the next sequence number of each."""
+        with self.lock:
+            share = math.ceil(self.buffer.limiter.headroom() / self.n_workers)
+            next_seq = [self.buffer.next_seq.get(w, 0) for w in range(self.n_workers)]
+        return self.codec.encode_credits(share, np.array(next_seq, dtype=np.int64))
 
     def ingest(self, key: str, payload: bytes) -> int:
         """Decode a transitions message and insert it; returns the agent-transitions inserted (0 when dropped)."""
@@ -64,11 +94,11 @@ class ReplayService:
             if 0 < batch.seq < self.buffer.next_seq.get(batch.worker, 0):  # seq 0 again: a restarted worker
                 self.drops.add("duplicate")
                 return 0
-            while self.block_inserts and not self.stopping and not self.buffer.can_insert(batch.valid.sum()):
-                self.sampled_cond.wait(self.WAIT_S)
             inserted = self.buffer.add(batch)
             self.messages += 1
             self.ingested += inserted
+        if self.gated:
+            self.changed.set()
         return inserted
 
     def serve_sample(self, payload: bytes) -> bytes:
@@ -84,7 +114,8 @@ class ReplayService:
                 self.not_ready += 1
             else:
                 self.samples_served += 1
-                self.sampled_cond.notify_all()
+        if self.gated and sample is not None:
+            self.changed.set()
         return self.codec.encode_sample(sample, request.request_id)
 
     def apply_priorities(self, key: str, payload: bytes) -> int:
@@ -100,10 +131,9 @@ class ReplayService:
         return applied
 
     def stop(self) -> None:
-        """Release ingests waiting on the rate limiter."""
-        with self.lock:
-            self.stopping = True
-            self.sampled_cond.notify_all()
+        """Make `run` return."""
+        self._stop.set()
+        self.changed.set()
 
     def stats(self) -> dict:
         """Counters for progress lines and metrics: the buffer's, plus messages, drops and ingest rate."""
@@ -118,5 +148,6 @@ class ReplayService:
             "samples_served": self.samples_served,
             "not_ready": self.not_ready,
             "priority_updates": self.priority_updates,
+            **({"credits_published": self.credits_published} if self.gated else {}),
             "dropped": dict(self.drops.counts),
         }

@@ -42,6 +42,7 @@ _SAMPLE_BODY_KEYS = frozenset(
 )
 _PRIORITY_KEYS = frozenset({"v", "k", "index", "generation", "priorities"})
 _WEIGHTS_KEYS = frozenset({"v", "k", "net", "version", "sha256", "blob"})
+_CREDIT_KEYS = frozenset({"v", "k", "share", "next_seq"})
 
 
 class DecodeError(ValueError):
@@ -68,10 +69,12 @@ class Limits:
     """Larger messages (other than weights) are dropped unread."""
     max_weights_bytes: int = 1 << 30
     """Largest weights blob."""
+    max_workers: int = 4096
+    """Workers a credits message may name."""
 
     def __post_init__(self):
         for name in ("n_agents", "height", "width", "trail_length", "max_lakes", "max_sample",
-                     "max_message_bytes", "max_weights_bytes"):
+                     "max_message_bytes", "max_weights_bytes", "max_workers"):
             value = getattr(self, name)
             if type(value) is not int or value < 1:
                 raise ValueError(f"Limits.{name}: expected an int >= 1, got {value!r}")
@@ -100,6 +103,16 @@ class Priorities:
     """(S,) float64, finite and >= 0."""
 
 
+@dataclass(frozen=True, eq=False)
+class Credits:
+    """The replay service's insert credits: how far each worker may run ahead of what replay has taken in."""
+
+    share: int
+    """Agent-transitions each worker may have in flight (sent, not yet ingested) now."""
+    next_seq: np.ndarray
+    """(W,) int64: per worker, the sequence number after the last message ingested (0: none yet)."""
+
+
 @dataclass
 class DropCounts:
     """Rejected messages by reason, for receivers' stats and metrics (thread-safe)."""
@@ -120,7 +133,7 @@ class DropCounts:
 
 
 class Codec:
-    """Encodes the five messages and decodes them strictly against `Limits`.
+    """Encodes the six messages and decodes them strictly against `Limits`.
 
     Every message is a msgpack map `{"v": SCHEMA_VERSION, "k": kind, ...}` with exactly its keys;
     an array is `{"b": raw bytes, "d": numpy dtype string, "s": shape}`. Encoders convert to the
@@ -190,6 +203,7 @@ class Codec:
             pass
         codec.decode_sample(codec.encode_sample(sample, request_id=0))
         codec.decode_priorities(codec.encode_priorities(zeros, zeros, np.ones(1)))
+        codec.decode_credits(codec.encode_credits(0, zeros))
 
     # ------------------------------------------------------------------ step batches
     def encode_step_batch(self, batch: StepBatch) -> bytes:
@@ -360,6 +374,19 @@ class Codec:
             raise DecodeError("value", "priorities: expected values >= 0")
         generation = _nonnegative(_take(msg["generation"], fields.generation), "generation")
         return Priorities(index=index, generation=generation, priorities=priorities)
+
+    # ------------------------------------------------------------------ credits
+    def encode_credits(self, share: int, next_seq: np.ndarray) -> bytes:
+        """Insert credits: each worker's `share` of the headroom and, per worker, the next sequence number expected."""
+        return _pack("credits", share=int(share), next_seq=_wire("next_seq", next_seq, _I64))
+
+    def decode_credits(self, data: bytes) -> Credits:
+        """A share >= 0 and 1..max_workers sequence numbers >= 0, or DecodeError."""
+        lim = self.limits
+        msg = _unpack(data, "credits", _CREDIT_KEYS, lim.max_message_bytes)
+        share = _int(msg, "share")
+        next_seq = _nonnegative(_array(msg["next_seq"], "next_seq", _I64, (None,), lim.max_workers), "next_seq")
+        return Credits(share=share, next_seq=next_seq)
 
     # ------------------------------------------------------------------ weights
     def encode_weights(self, msg: WeightsMsg, net: str) -> bytes:

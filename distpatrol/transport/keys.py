@@ -74,6 +74,11 @@ class Keys:
         """Where the learner publishes new priorities."""
         return f"{self.prefix}/replay/priorities"
 
+    @property
+    def credits(self) -> str:
+        """Where the replay service publishes insert credits (when replay.samples_per_insert is set)."""
+        return f"{self.prefix}/replay/credits"
+
     def params(self, net: str) -> str:
         """Where the learner broadcasts the versioned parameters of `net` ("qnet" or "vae")."""
         if net not in NETS:

@@ -67,7 +67,7 @@ def role_stats():
 
     cfg = load_config(ExperimentConfig, "configs/smoke.yaml", ["replay.min_size=16", "learner.batch_size=16"])
     bus, facts = LoopbackBus(), env_facts(cfg)
-    service = make_replay_service(cfg, LoopbackTransport(bus), block_inserts=False, facts=facts)
+    service = make_replay_service(cfg, LoopbackTransport(bus), facts=facts)
     learner = make_learner_actor(cfg, LoopbackTransport(bus), prefetch=0, facts=facts)
     actor = make_env_actor(cfg, 0, LoopbackTransport(bus), facts=facts)
     learner.publish_weights()

@@ -61,7 +61,7 @@ def test_a_worker_and_a_learner_on_ray_match_their_local_twins(embedded_ray):
     local_sent: list[bytes] = []
     LoopbackTransport(bus).subscribe(keys.transitions(0), lambda key, payload: local_sent.append(payload))
     facts = env_facts(cfg)
-    service = make_replay_service(cfg, LoopbackTransport(bus), block_inserts=False, facts=facts)
+    service = make_replay_service(cfg, LoopbackTransport(bus), facts=facts)
     actor = make_env_actor(cfg, 0, LoopbackTransport(bus), facts=facts)
     actor.start()
     for _ in range(STEPS):
@@ -101,7 +101,9 @@ def test_a_worker_and_a_learner_on_ray_match_their_local_twins(embedded_ray):
 
 
 def test_a_smoke_run_trains_and_every_message_is_accounted_for(embedded_ray, tmp_path):
-    cfg = smoke("train.workers=2", "train.episodes=8", "train.eval_every=1000", "train.checkpoint_every=4")
+    # the insert credits hold the workers back until the learner samples: it trains however busy the machine is
+    cfg = smoke("train.workers=2", "train.episodes=8", "train.eval_every=1000", "train.checkpoint_every=4",
+                "replay.samples_per_insert=1.0", "replay.error_buffer=16")
     record = train_distributed(cfg, tmp_path)
     assert (record.final_checkpoint / "policy.safetensors").is_file()
     assert len(record.episodes) >= cfg.train.episodes
@@ -112,6 +114,10 @@ def test_a_smoke_run_trains_and_every_message_is_accounted_for(embedded_ray, tmp
     assert replay["gaps"] == 0 and replay["dropped"] == {}
     assert roles["learner"]["updates"] > 0 and roles["learner"]["weights_published"] >= 1
     assert all(w["weights_applied"] >= 1 for w in roles["workers"])
+    # inserts never led the samples by more than the error buffer and a step of each worker
+    step = cfg.env.batch * cfg.env.n_agents
+    lead = replay["inserted"] - cfg.replay.min_size - replay["sampled"] / cfg.replay.samples_per_insert
+    assert lead <= cfg.replay.error_buffer + 2 * step and replay["credits_published"] > 0, replay
     targets = json.loads((tmp_path / "prometheus_targets.json").read_text())
     assert sorted(t["labels"]["role"] for t in targets) == ["driver", "learner", "replay", "worker", "worker"]
     for target in targets:  # every metrics port is closed again

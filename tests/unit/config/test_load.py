@@ -375,13 +375,3 @@ def test_round_trip_property(env, name):
         path = Path(folder) / "dump.yaml"
         path.write_text(dump_config(cfg), encoding="utf-8")
         assert load_config(Cfg, path) == cfg
-
-
-def test_backend_ray_refuses_a_samples_per_insert_limit():
-    from distpatrol.config.errors import ConfigError
-    from distpatrol.config.load import load_config
-    from distpatrol.config.schema import ExperimentConfig
-
-    with pytest.raises(ConfigError, match="is not supported on backend ray"):
-        load_config(ExperimentConfig, "configs/smoke.yaml", ["backend=ray", "replay.samples_per_insert=1.0"])
-    assert load_config(ExperimentConfig, "configs/local.yaml", []).replay.samples_per_insert is None

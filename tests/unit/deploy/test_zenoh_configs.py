@@ -57,14 +57,15 @@ def test_the_mtls_config_requires_client_certificates_and_denies_by_default():
     assert all(s["cert_common_names"] and not s.get("zids") for s in subjects.values())  # granted by certificate, never ZID
     for policy in acl["policies"]:  # every policy names rules and subjects that exist
         assert set(policy["rules"]) <= set(rules) and set(policy["subjects"]) <= set(subjects)
-    # only the learner's policy lets a client put params
-    params = KEYS.params("qnet")
-    writers = {
-        s for p in acl["policies"] for s in p["subjects"] for r in p["rules"]
-        if "put" in rules[r]["messages"] and "ingress" in rules[r]["flows"]
-        and any(zenoh.KeyExpr(k).intersects(zenoh.KeyExpr(params)) for k in rules[r]["key_exprs"])
-    }
-    assert writers == {"learner"}
+    # only the learner's policy lets a client put params, only the replay service's put credits
+    def writers(key: str) -> set[str]:
+        return {
+            s for p in acl["policies"] for s in p["subjects"] for r in p["rules"]
+            if "put" in rules[r]["messages"] and "ingress" in rules[r]["flows"]
+            and any(zenoh.KeyExpr(k).intersects(zenoh.KeyExpr(key)) for k in rules[r]["key_exprs"])
+        }
+    assert writers(KEYS.params("qnet")) == {"learner"}
+    assert writers(KEYS.credits) == {"replay"}
     # every key a rule names is one of the run's (keys.py layout)
     for rule in rules.values():
         assert all(k.startswith(KEYS.prefix + "/") for k in rule["key_exprs"]), rule["id"]
@@ -180,9 +181,10 @@ def test_with_mtls_and_the_acl_only_the_learner_puts_params_and_workers_put_tran
         worker, replay, learner, driver = sessions = [client(role) for role in ROLES]
         assert _until(lambda: all(s.info.routers_zid() for s in sessions)), "a client did not connect over mTLS"
         params, transitions = KEYS.params("qnet"), KEYS.transitions(0)
-        at_driver, at_worker, at_replay = Inbox(), Inbox(), Inbox()
+        at_driver, at_worker, at_replay, credits_at_worker = Inbox(), Inbox(), Inbox(), Inbox()
         subscribers = [
             driver.declare_subscriber(params, at_driver), worker.declare_subscriber(params, at_worker),
+            worker.declare_subscriber(KEYS.credits, credits_at_worker),
             replay.declare_subscriber(KEYS.transitions_all, at_replay),
             replay.declare_queryable(KEYS.sample, lambda query: query.reply(query.key_expr, b"a-batch")),
         ]
@@ -199,15 +201,17 @@ def test_with_mtls_and_the_acl_only_the_learner_puts_params_and_workers_put_tran
         # allowed: the learner's params reach the driver and the workers; a worker's transitions reach replay
         assert delivered(learner, params, b"learner-weights", [at_driver, at_worker])
         assert delivered(worker, transitions, b"worker-steps", [at_replay])
+        assert delivered(replay, KEYS.credits, b"replay-credits", [credits_at_worker])
         # denied: a worker putting params, the learner putting transitions (a session's own subscribers
         # see its puts without the router, so each forgery is checked at another session)
         for _ in range(20):
             worker.put(params, b"forged-by-worker")
             learner.put(transitions, b"forged-by-learner")
+            learner.put(KEYS.credits, b"forged-credits")
             time.sleep(0.05)
         assert delivered(learner, params, b"learner-weights-2", [at_driver])  # the route is still up...
         assert not at_driver.has(b"forged-by-worker")  # ...yet nothing forged came through it
-        assert not at_replay.has(b"forged-by-learner")
+        assert not at_replay.has(b"forged-by-learner") and not credits_at_worker.has(b"forged-credits")
         # the learner's sample requests reach the replay service's queryable; a worker's do not
         assert _until(lambda: sample(learner) == [b"a-batch"])
         assert sample(worker) == []

@@ -56,6 +56,8 @@ def test_accepted_configs_never_deadlock(spi, batch, step, slack, min_size, seed
         n = int(rng.integers(1, step + 1))  # an insert step brings up to `step` transitions
         can_insert, can_sample = limiter.can_insert(n), limiter.can_sample(batch)
         assert can_insert or can_sample
+        if limiter.inserted >= min_size and abs(n - limiter.headroom()) > 1e-6:  # the credits say what can_insert says
+            assert can_insert == (n < limiter.headroom())
         if can_insert and (not can_sample or rng.random() < 0.5):
             limiter.insert(n)
         else:
@@ -97,4 +99,4 @@ def test_buffer_sample_returns_none_until_allowed():
     rb.add(batch(3))
     assert rb.sample(4, 0.4) is not None  # deviation 0 -> -4
     assert rb.sample(1, 0.4) is None  # the ratio says wait for inserts
-    assert rb.can_insert(2) and rb.can_insert(8) and not rb.can_insert(9)
+    assert rb.limiter.headroom() == 8 and rb.limiter.can_insert(8) and not rb.limiter.can_insert(9)

@@ -26,7 +26,7 @@ def bus():
 
 def _roles(cfg, bus, workers=1):
     facts = env_facts(cfg)
-    service = make_replay_service(cfg, LoopbackTransport(bus), block_inserts=False, facts=facts)
+    service = make_replay_service(cfg, LoopbackTransport(bus), facts=facts)
     learner = make_learner_actor(cfg, LoopbackTransport(bus), prefetch=0, facts=facts)
     actors = [make_env_actor(cfg, w, LoopbackTransport(bus), facts=facts) for w in range(workers)]
     return service, learner, actors
@@ -94,21 +94,47 @@ def test_learner_trains_on_served_samples_and_workers_take_only_newer_weights(cf
     assert np.isfinite(learner.stats()["sample_age"])
 
 
-def test_blocked_ingest_waits_for_samples_and_is_released_by_stop(cfg, bus):
-    cfg = load_config(ExperimentConfig, "configs/smoke.yaml", ["replay.samples_per_insert=1.0", "replay.error_buffer=64", "replay.min_size=16"])
-    facts = env_facts(cfg)
-    service = make_replay_service(cfg, LoopbackTransport(bus), block_inserts=True, facts=facts)
-    actor = make_env_actor(cfg, 0, LoopbackTransport(bus), facts=facts)
-    worker = threading.Thread(target=actor.run, daemon=True)
-    worker.start()
-    deadline, held = time.monotonic() + 20, -1
-    while time.monotonic() < deadline and service.stats()["ingested"] != held:
-        held = service.stats()["ingested"]
-        time.sleep(0.5)
-    # nothing is sampled: inserts stop once they lead the samples by the error buffer
-    assert cfg.replay.min_size <= held <= cfg.replay.min_size + cfg.replay.error_buffer + cfg.env.batch * cfg.env.n_agents
-    assert worker.is_alive(), "the worker should be held back, not finished"
-    actor.stop()
-    service.stop()
-    worker.join(timeout=10)
-    assert not worker.is_alive()
+def _settled(read, timeout: float = 20.0, still_s: float = 0.5):
+    """The value of `read()` once it stops changing for `still_s` (or at `timeout`)."""
+    deadline, last = time.monotonic() + timeout, None
+    while time.monotonic() < deadline:
+        value = read()
+        if value == last:
+            return value
+        last = value
+        time.sleep(still_s)
+    return last
+
+
+def test_workers_hold_their_steps_on_the_replay_credits_and_go_on_when_the_learner_samples(bus):
+    cfg = load_config(
+        ExperimentConfig, "configs/smoke.yaml",
+        ["train.workers=2", "replay.samples_per_insert=1.0", "replay.error_buffer=64", "replay.min_size=16",
+         "learner.batch_size=16"],
+    )
+    service, learner, actors = _roles(cfg, bus, workers=2)
+    threads = [threading.Thread(target=role.run, daemon=True) for role in (service, *actors)]
+    for thread in threads:
+        thread.start()
+    try:
+        held = _settled(lambda: service.stats()["ingested"])
+        # nothing is sampled: the workers stop once inserts lead the samples by the error buffer
+        step = cfg.env.batch * cfg.env.n_agents
+        limit = cfg.replay.min_size + cfg.replay.error_buffer
+        assert limit <= held <= limit + 2 * step, (held, limit)
+        assert service.buffer.limiter.headroom() <= 2 * step
+        assert all(thread.is_alive() for thread in threads), "the roles should be waiting, not finished"
+        assert all(a.stats()["credit_wait_s"] > 0 for a in actors)
+        # the learner samples: the credits let the workers go on by as much, and no further
+        for _ in range(4):
+            assert learner.update() is not None
+        sampled = 4 * cfg.learner.batch_size
+        more = _settled(lambda: service.stats()["ingested"])
+        assert limit + sampled <= more <= limit + sampled + 2 * step, (more, limit + sampled)
+        assert service.stats()["credits_published"] >= 2 and service.stats()["dropped"] == {}
+    finally:
+        for role in (*actors, service):
+            role.stop()
+        for thread in threads:
+            thread.join(timeout=10)
+    assert not any(thread.is_alive() for thread in threads)

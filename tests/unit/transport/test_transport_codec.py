@@ -136,6 +136,11 @@ def test_priorities_round_trip():
     assert decoded.priorities.tobytes() == priorities.tobytes()
 
 
+def test_credits_round_trip():
+    credits = CODEC.decode_credits(CODEC.encode_credits(48, np.array([0, 7, 2**40])))
+    assert credits.share == 48 and credits.next_seq.tolist() == [0, 7, 2**40] and not credits.next_seq.flags.writeable
+
+
 def test_weights_round_trip():
     msg = WeightsMsg(version=12, blob=bytes(range(256)) * 10)
     assert CODEC.decode_weights(CODEC.encode_weights(msg, "vae")) == ("vae", msg)
@@ -271,6 +276,18 @@ def test_priorities_rejections():
     assert reason(CODEC.decode_priorities, CODEC.encode_priorities(ok[:0], ok[:0], np.ones(0))) == "shape"
 
 
+def test_credits_rejections():
+    data = CODEC.encode_credits(5, np.arange(3))
+    assert reason(CODEC.decode_credits, edit(data, lambda m: m.update(share=-1))) == "value"
+    assert reason(CODEC.decode_credits, edit(data, lambda m: m.update(share=2.5))) == "value"
+    assert reason(CODEC.decode_credits, CODEC.encode_credits(5, np.array([1, -1]))) == "value"
+    assert reason(CODEC.decode_credits, CODEC.encode_credits(5, np.arange(0))) == "shape"
+    many = Codec(dataclasses.replace(LIMITS, max_workers=2))
+    assert reason(many.decode_credits, data) == "shape"
+    assert reason(CODEC.decode_credits, edit(data, lambda m: m.update(extra=1))) == "keys"
+    assert reason(CODEC.decode_credits, CODEC.encode_priorities(np.arange(3), np.arange(3), np.ones(3))) == "kind"
+
+
 def test_weights_rejections():
     data = CODEC.encode_weights(WeightsMsg(version=3, blob=b"abcdef"), "qnet")
     assert reason(CODEC.decode_weights, edit(data, lambda m: m.update(blob=b"abcdeg"))) == "checksum"
@@ -295,11 +312,11 @@ def test_drop_counts():
 
 # ---------------------------------------------------------------------------------------------- fuzzing
 DECODERS = (CODEC.decode_step_batch, CODEC.decode_sample_request, CODEC.decode_sample, CODEC.decode_priorities,
-            CODEC.decode_weights)
+            CODEC.decode_weights, CODEC.decode_credits)
 VALID = (
     CODEC.encode_step_batch(random_batch(rows=2)), CODEC.encode_sample_request(4, 0.3, 2),
     CODEC.encode_sample(random_sample(rows=2), 3), CODEC.encode_priorities(np.arange(3), np.arange(3), np.ones(3)),
-    CODEC.encode_weights(WeightsMsg(1, b"w" * 40), "qnet"),
+    CODEC.encode_weights(WeightsMsg(1, b"w" * 40), "qnet"), CODEC.encode_credits(9, np.arange(3)),
 )
 
 
@@ -514,6 +531,7 @@ def test_warm_up_compiles_every_check_the_decoders_call():
     CODEC.decode_step_batch(CODEC.encode_step_batch(random_batch()))
     CODEC.decode_sample(CODEC.encode_sample(random_sample(), 1))
     CODEC.decode_priorities(CODEC.encode_priorities(np.arange(3), np.arange(3), np.ones(3)))
+    CODEC.decode_credits(CODEC.encode_credits(1, np.arange(3)))
     test_step_batch_value_rejections()
     test_step_batch_field_rejections(lambda m: m["valid"].update(s=[5, N + 1]), "shape")
     test_sample_rejections()
