@@ -203,6 +203,8 @@ class TrainConfig:
     """Episodes per in-training evaluation (fixed seeds, epsilon 0)."""
     checkpoint_every: int = param(500, ge=1)
     """Checkpoint every this many training episodes (and at the end)."""
+    replay_snapshots: int = param(2, ge=0)
+    """Replay snapshots kept, one per checkpoint under <run>/replay/ (0: none; a resume then starts with an empty buffer)."""
     weights_every: int = param(10, ge=1)
     """Publish the learner's weights to the workers every this many updates."""
     workers: int = param(1, ge=1, le=1024)

@@ -19,7 +19,7 @@ from distpatrol.launch.local import TrainLog, resumed_log
 from distpatrol.launch.progress import Progress
 from distpatrol.launch.ray_backend import RayRoles, node_ip, start_ray, stop_ray, wait
 from distpatrol.launch.signals import StopRequest
-from distpatrol.launch.roles import env_facts, make_codec, make_keys, open_transport
+from distpatrol.launch.roles import env_facts, make_codec, make_keys, open_transport, resume_replay, snapshot_replay
 from distpatrol.launch.wiring import metrics_hosts, plan_connects
 from distpatrol.metrics.exporter import MetricsServer, write_targets
 from distpatrol.transport.codec import DecodeError
@@ -77,11 +77,16 @@ def train_distributed(
     try:
         with StopRequest() as stop:
             roles = RayRoles(cfg, text)
+
+            def replay_snapshot(folder: str, keep: int) -> dict:
+                return roles.replay.call("snapshot", folder, keep, timeout=600)
+
             for info in (roles.replay_info, roles.learner_info):
                 if info["endpoints"]:
                     print(f"[train] {info['role']} on node {info['node']} listens on {', '.join(info['endpoints'])}", file=log)
             if resume is not None:
                 counters = roles.learner.call("restore", str(resume))
+                resume_replay(lambda folder: roles.replay.call("restore", folder, timeout=600), resume, log)
                 record = resumed_log(out, counters["episodes"])
                 for worker, saved in zip(roles.workers, counters["workers"], strict=False):
                     if saved is not None:  # None: the worker was down at every checkpoint
@@ -125,7 +130,8 @@ def train_distributed(
                     record.evaluations.append({"episode": done, "updates": learner["updates"], **evaluate(cfg, follower.current())})
                     next_eval += t.eval_every
                 if done >= next_ckpt:
-                    roles.learner.call("save", str(out / "checkpoints" / f"episode_{done:06d}"), _counters(record, roles, stats))
+                    saved = roles.learner.call("save", str(out / "checkpoints" / f"episode_{done:06d}"), _counters(record, roles, stats))
+                    snapshot_replay(cfg, replay_snapshot, Path(saved))
                     next_ckpt += t.checkpoint_every
                 elapsed = time.monotonic() - begin
                 workers = stats["workers"]
@@ -157,6 +163,7 @@ def train_distributed(
             stats = _settle(roles)
             final = roles.learner.call("save", str(out / "checkpoints" / "final"), _counters(record, roles, stats))
             record.final_checkpoint = Path(final)
+            snapshot_replay(cfg, replay_snapshot, Path(final))
     finally:
         if driver is not None:
             driver.close()

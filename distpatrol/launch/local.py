@@ -11,11 +11,15 @@ from typing import TextIO
 
 import numpy as np
 
+from distpatrol.actors.worker_state import capture_worker, restore_worker
 from distpatrol.config.load import dump_config
 from distpatrol.config.schema import ExperimentConfig
 from distpatrol.launch.progress import Progress
 from distpatrol.launch.signals import StopRequest
-from distpatrol.launch.roles import env_facts, make_env_actor, make_learner_actor, make_replay_service, open_transport
+from distpatrol.learner.checkpoint import load_checkpoint_arrays
+from distpatrol.launch.roles import (
+    env_facts, make_env_actor, make_learner_actor, make_replay_service, open_transport, resume_replay, snapshot_replay,
+)
 
 
 @dataclass
@@ -51,7 +55,8 @@ def train_local(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, e
     The workers step in turn; after each step the learner makes train.updates_per_step updates
     (carried over as credit), each a synchronous sample request through the transport.
     `evaluate(cfg, net) -> dict` scores the greedy policy every train.eval_every episodes.
-    `resume` is a checkpoint folder whose learner and counters the run continues from.
+    `resume` is a checkpoint folder whose learner and counters the run continues from: with the
+    replay snapshot and worker states saved with it, exactly as the run would have gone on.
     """
     facts = env_facts(cfg)
     transport = open_transport(cfg)
@@ -59,21 +64,22 @@ def train_local(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, e
     learner = make_learner_actor(cfg, transport, prefetch=0, facts=facts)
     actors = [make_env_actor(cfg, w, transport, facts=facts) for w in range(cfg.train.workers)]
     record = TrainLog()
-    env_steps = 0
+    env_steps, credit, exact = 0, 0.0, False
     if resume is not None:
         counters = learner.restore(str(resume))
+        resume_replay(service.restore, resume, log)
         record = resumed_log(out, counters["episodes"])
-        env_steps = counters["env_steps"]
-        for actor, saved in zip(actors, counters["workers"]):
-            actor.worker.restore(saved)
+        env_steps, credit = counters["env_steps"], counters.get("credit", 0.0)
+        exact = _restore_workers(actors, counters["workers"], load_checkpoint_arrays(resume))
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.yaml").write_text(dump_config(cfg))
     t = cfg.train
-    learner.publish_weights()
-    for actor in actors:
-        actor.start()
+    if not exact:  # a worker restored mid-episode acts on the weights it had and has sent its lakes' states
+        learner.publish_weights()
+        for actor in actors:
+            actor.start()
+    learner.set_episodes(len(record.episodes))
     progress = Progress("train", t.episodes, log=log)
-    credit = 0.0
     next_eval = (len(record.episodes) // t.eval_every + 1) * t.eval_every
     next_ckpt = (len(record.episodes) // t.checkpoint_every + 1) * t.checkpoint_every
     started = time.perf_counter()
@@ -104,9 +110,11 @@ def train_local(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, e
                     if evaluate is not None and done >= next_eval:
                         record.evaluations.append({"episode": done, "updates": updates, **evaluate(cfg, learner.learner.online)})
                         next_eval += t.eval_every
-                    if done >= next_ckpt:
-                        learner.save(str(out / "checkpoints" / f"episode_{done:06d}"), _counters(record, env_steps, actors))
-                        next_ckpt += t.checkpoint_every
+                done = len(record.episodes)
+                if done >= next_ckpt:  # after every worker's step, where a resumed run carries on exactly
+                    saved = learner.save(str(out / "checkpoints" / f"episode_{done:06d}"), *_counters(record, env_steps, credit, actors))
+                    snapshot_replay(cfg, service.snapshot, Path(saved))
+                    next_ckpt = (done // t.checkpoint_every + 1) * t.checkpoint_every
                 elapsed = time.perf_counter() - started
                 progress.update(
                     len(record.episodes), env_steps_s=(env_steps - steps_before) * cfg.env.batch / elapsed,
@@ -117,7 +125,8 @@ def train_local(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, e
         finally:
             progress.update(len(record.episodes), force=True, updates=learner.learner.updates)
             progress.close()
-            final = Path(learner.save(str(out / "checkpoints" / "final"), _counters(record, env_steps, actors)))
+            final = Path(learner.save(str(out / "checkpoints" / "final"), *_counters(record, env_steps, credit, actors)))
+            snapshot_replay(cfg, service.snapshot, final)
             record.final_checkpoint = final
             logged = {"episodes": record.episodes, "evaluations": record.evaluations, "updates": record.updates}
             (out / "train_log.json").write_text(json.dumps({**logged, "replay": service.stats()}, indent=1, default=float))
@@ -125,6 +134,28 @@ def train_local(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, e
     return record
 
 
-def _counters(record: TrainLog, env_steps: int, actors) -> dict:
-    """Loop counters and each worker's schedule position and RNG state, as JSON."""
-    return {"episodes": len(record.episodes), "env_steps": env_steps, "workers": [a.worker.counters() for a in actors]}
+def _counters(record: TrainLog, env_steps: int, credit: float, actors) -> tuple[dict, dict]:
+    """Loop counters and each worker's whole state (JSON, and arrays keyed "<worker>/<path>"), for an exact resume.
+
+    A worker's newest received weights are loaded first: its next step would load them before acting anyway.
+    """
+    workers, arrays = [], {}
+    for index, actor in enumerate(actors):
+        actor.apply_weights()
+        state_arrays, state = capture_worker(actor.worker)
+        workers.append({**actor.worker.counters(), "state": state})
+        arrays |= {f"{index}/{path}": array for path, array in state_arrays.items()}
+    return {"episodes": len(record.episodes), "env_steps": env_steps, "credit": credit, "workers": workers}, arrays
+
+
+def _restore_workers(actors, saved: list[dict], arrays: dict) -> bool:
+    """Restore each worker's whole state if the checkpoint has it (True), else its schedule and RNG only (False)."""
+    exact = bool(arrays) and all("state" in s for s in saved) and len(saved) == len(actors)
+    for index, (actor, counters) in enumerate(zip(actors, saved, strict=False)):
+        if exact:
+            prefix = f"{index}/"
+            mine = {k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)}
+            restore_worker(actor.worker, mine, counters["state"])
+        else:
+            actor.worker.restore(counters)
+    return exact

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -137,3 +138,25 @@ def open_transport(cfg: ExperimentConfig, *, listen: list[str] = (), connect: li
     return ZenohTransport(
         mode=t.mode, listen=list(listen), connect=list(connect), shared_memory=t.shared_memory, tls=tls_files(cfg, role)
     )
+
+
+def replay_snapshot_dir(checkpoint: Path) -> Path:
+    """Where the replay snapshot taken with a checkpoint lives: <run>/replay/<checkpoint name>."""
+    checkpoint = Path(checkpoint)
+    return checkpoint.parent.parent / "replay" / checkpoint.name
+
+
+def snapshot_replay(cfg: ExperimentConfig, snapshot, checkpoint: Path) -> None:
+    """Have the replay service (`snapshot(folder, keep)`, a call) write its snapshot for `checkpoint`, if the config keeps any."""
+    if cfg.train.replay_snapshots:
+        snapshot(str(replay_snapshot_dir(checkpoint)), cfg.train.replay_snapshots)
+
+
+def resume_replay(restore, checkpoint: Path, log) -> None:
+    """Refill the replay service (`restore(folder)`, a call) from the snapshot of `checkpoint`, or say it starts empty."""
+    folder = replay_snapshot_dir(checkpoint)
+    if not folder.is_dir():
+        print(f"[train] no replay snapshot at {folder}: the replay buffer starts empty", file=log)
+        return
+    stats = restore(str(folder))
+    print(f"[train] replay restored from {folder}: {stats['size']} transitions", file=log)

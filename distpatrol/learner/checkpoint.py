@@ -1,90 +1,76 @@
-"""Checkpoints: safetensors for the networks and optimizer, JSON for counters, schedule and RNG state, made atomic.
+"""Checkpoints: safetensors for the networks and optimizer, JSON for counters, schedule and RNG state, sealed.
 
-A checkpoint folder is complete when its manifest (the sha256 and size of every other file, written
-last) matches its files. It is written in a temporary sibling folder, each file fsynced, then renamed
-into place, so a process killed at any moment leaves either the previous checkpoint or the new one.
+A checkpoint is a sealed folder (distpatrol.sealed): complete when its manifest matches its files,
+so a process killed at any moment leaves either the previous checkpoint or the new one.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
-import os
-import shutil
 from pathlib import Path
 
+import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
 from distpatrol.agents.dqn.weights import POLICY_FILE, save_network
 from distpatrol.learner.learner import Learner
+from distpatrol.sealed import MANIFEST_FILE, SealError, verify_sealed, write_sealed
 
 TARGET_FILE = "target.safetensors"
 OPTIMIZER_FILE = "optimizer.safetensors"
 STATE_FILE = "state.json"
-MANIFEST_FILE = "manifest.json"
-#: Prefix of the folders a checkpoint is written in before it is renamed into place.
-_PARTIAL = ".partial-"
+ARRAYS_FILE = "arrays.npz"
 
 
-class CheckpointError(ValueError):
+class CheckpointError(SealError):
     """A checkpoint folder that is incomplete or altered; the message names the folder and the file."""
 
 
-def save_checkpoint(folder: Path, learner: Learner, counters: dict) -> Path:
-    """Write the learner and the loop's counters to `folder`, atomically (replacing one there); returns it."""
-    folder = Path(folder)
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    for stale in folder.parent.glob(f"{_PARTIAL}{folder.name}-*"):  # left by a writer killed mid-way (one learner writes)
-        shutil.rmtree(stale, ignore_errors=True)
-    partial = folder.with_name(f"{_PARTIAL}{folder.name}-{os.getpid()}")
-    partial.mkdir()
-    save_network(learner.online, partial / POLICY_FILE, layout=learner.layout)
-    save_file({k: v.detach().cpu().contiguous() for k, v in learner.target.state_dict().items()}, str(partial / TARGET_FILE))
-    tensors, groups = _flatten_optimizer(learner.optimizer.state_dict())
-    save_file(tensors, str(partial / OPTIMIZER_FILE))
-    state = {
-        "updates": learner.updates,
-        "version": learner.version,
-        "target_copies": learner.target_copies,
-        "next_copy_episode": learner.next_copy_episode,
-        "param_groups": groups,
-        "torch_rng": torch.get_rng_state().tolist(),
-        "counters": counters,
-    }
-    (partial / STATE_FILE).write_text(json.dumps(state, indent=1))
-    _seal(partial)
-    if folder.exists():  # replace it: move the old one aside first (a folder cannot be renamed over)
-        old = folder.with_name(f"{_PARTIAL}{folder.name}-{os.getpid()}-old")
-        shutil.rmtree(old, ignore_errors=True)
-        folder.rename(old)
-        partial.rename(folder)
-        shutil.rmtree(old)
-    else:
-        partial.rename(folder)
-    _fsync(folder.parent)
-    return folder
+def save_checkpoint(folder: Path, learner: Learner, counters: dict, arrays: dict[str, np.ndarray] | None = None) -> Path:
+    """Write the learner, the loop's counters (and its `arrays`, e.g. worker states) to `folder`, atomically; returns it."""
+
+    def fill(partial: Path) -> None:
+        save_network(learner.online, partial / POLICY_FILE, layout=learner.layout)
+        target = {k: v.detach().cpu().contiguous() for k, v in learner.target.state_dict().items()}
+        save_file(target, str(partial / TARGET_FILE))
+        tensors, groups = _flatten_optimizer(learner.optimizer.state_dict())
+        save_file(tensors, str(partial / OPTIMIZER_FILE))
+        state = {
+            "updates": learner.updates,
+            "version": learner.version,
+            "target_copies": learner.target_copies,
+            "next_copy_episode": learner.next_copy_episode,
+            "param_groups": groups,
+            "torch_rng": torch.get_rng_state().tolist(),
+            "counters": counters,
+        }
+        (partial / STATE_FILE).write_text(json.dumps(state, indent=1))
+        if arrays:
+            np.savez(partial / ARRAYS_FILE, **arrays)
+
+    return write_sealed(folder, fill)
+
+
+def load_checkpoint_arrays(folder: Path) -> dict[str, np.ndarray]:
+    """The arrays saved with a checkpoint (empty when it has none), read without pickle."""
+    path = Path(folder) / ARRAYS_FILE
+    if not path.is_file():
+        return {}
+    verify_checkpoint(folder)
+    try:
+        with np.load(path, allow_pickle=False) as saved:
+            return {name: saved[name] for name in saved.files}
+    except ValueError as error:
+        raise CheckpointError(f"{path}: not plain arrays ({error})") from None
 
 
 def verify_checkpoint(folder: Path) -> None:
     """Raise CheckpointError unless `folder` holds a manifest whose every file is present with its size and sha256."""
-    folder = Path(folder)
-    manifest = folder / MANIFEST_FILE
-    if not manifest.is_file():
-        raise CheckpointError(f"{folder}: no {MANIFEST_FILE}: the checkpoint is incomplete")
     try:
-        files = json.loads(manifest.read_text())["files"]
-    except (ValueError, KeyError, TypeError) as exc:
-        raise CheckpointError(f"{manifest}: unreadable manifest ({exc})") from exc
-    for name in (POLICY_FILE, TARGET_FILE, OPTIMIZER_FILE, STATE_FILE):
-        if name not in files:
-            raise CheckpointError(f"{manifest}: {name} is not listed")
-    for name, entry in files.items():
-        path = folder / name
-        if not path.is_file():
-            raise CheckpointError(f"{folder}: {name} is missing")
-        if path.stat().st_size != entry["bytes"] or _sha256(path) != entry["sha256"]:
-            raise CheckpointError(f"{path}: its size or sha256 differs from the manifest (truncated or altered)")
+        verify_sealed(folder, (POLICY_FILE, TARGET_FILE, OPTIMIZER_FILE, STATE_FILE))
+    except SealError as error:
+        raise CheckpointError(f"{error}: the checkpoint cannot be used") from None
 
 
 def load_checkpoint(folder: Path, learner: Learner) -> dict:
@@ -95,6 +81,7 @@ def load_checkpoint(folder: Path, learner: Learner) -> dict:
     learner.online.load_state_dict({k: v.to(device) for k, v in load_file(str(folder / POLICY_FILE)).items()})
     learner.target.load_state_dict({k: v.to(device) for k, v in load_file(str(folder / TARGET_FILE)).items()})
     learner.optimizer.load_state_dict(_unflatten_optimizer(load_file(str(folder / OPTIMIZER_FILE)), state["param_groups"]))
+    _match_layouts(learner.optimizer)
     learner.updates = state["updates"]
     learner.version = state["version"]
     learner.target_copies = state["target_copies"]
@@ -121,34 +108,6 @@ def latest_checkpoint(run_dir: Path) -> Path:
     raise FileNotFoundError(f"no complete checkpoint in {folder} (expected final/ or episode_*/ with a matching {MANIFEST_FILE})")
 
 
-def _seal(folder: Path) -> None:
-    """fsync every file of `folder`, then write and fsync the manifest that lists them."""
-    files = {}
-    for path in sorted(folder.iterdir()):
-        _fsync(path)
-        files[path.name] = {"bytes": path.stat().st_size, "sha256": _sha256(path)}
-    manifest = folder / MANIFEST_FILE
-    manifest.write_text(json.dumps({"files": files}, indent=1))
-    _fsync(manifest)
-    _fsync(folder)
-
-
-def _fsync(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
 def _flatten_optimizer(sd: dict) -> tuple[dict[str, torch.Tensor], list]:
     tensors = {}
     for index, slots in sd["state"].items():
@@ -157,9 +116,22 @@ def _flatten_optimizer(sd: dict) -> tuple[dict[str, torch.Tensor], list]:
     return tensors, sd["param_groups"]
 
 
+def _match_layouts(optimizer: torch.optim.Optimizer) -> None:
+    """Lay each loaded moment out like its parameter (channels_last convolutions): the fused step pairs them by memory."""
+    for group in optimizer.param_groups:
+        for param in group["params"]:
+            slots = optimizer.state.get(param, {})
+            for name, value in slots.items():
+                if torch.is_tensor(value) and value.shape == param.shape and value.stride() != param.stride():
+                    slots[name] = torch.empty_like(param, dtype=value.dtype).copy_(value)
+
+
 def _unflatten_optimizer(tensors: dict[str, torch.Tensor], groups: list) -> dict:
     state: dict[int, dict] = {}
     for key, value in tensors.items():
         index, name = key.split(".", 1)
         state.setdefault(int(index), {})[name] = value
+    for group in groups:  # JSON made the betas a list
+        if isinstance(group.get("betas"), list):
+            group["betas"] = tuple(group["betas"])
     return {"state": state, "param_groups": groups}

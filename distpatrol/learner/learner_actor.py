@@ -79,10 +79,10 @@ class LearnerActor:
         self.weights_published += 1
         return msg.version
 
-    def save(self, folder: str, counters: dict) -> str:
-        """Checkpoint the learner and the driver's counters into `folder`."""
+    def save(self, folder: str, counters: dict, arrays: dict | None = None) -> str:
+        """Checkpoint the learner and the driver's counters (and arrays, e.g. worker states) into `folder`."""
         with self.lock:
-            return str(save_checkpoint(Path(folder), self.learner, counters))
+            return str(save_checkpoint(Path(folder), self.learner, counters, arrays))
 
     def restore(self, folder: str) -> dict:
         """Load a checkpoint; returns the driver's counters saved with it."""

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import math
+import shutil
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 
 from distpatrol.replay.buffer import ReplayBuffer
+from distpatrol.replay.snapshot import capture, read_snapshot, restore, write_snapshot
 from distpatrol.transport.codec import Codec, DecodeError, DropCounts
 from distpatrol.transport.keys import Keys
 
@@ -129,6 +132,28 @@ class ReplayService:
             applied = self.buffer.update_priorities(msg.index, msg.generation, msg.priorities)
             self.priority_updates += 1
         return applied
+
+    def snapshot(self, folder: str, keep: int = 2) -> dict:
+        """Write the buffer to `folder` (sealed), holding the lock only to copy it; older sibling snapshots beyond `keep` go.
+
+        Returns the bytes written and how long ingest and sampling were held, in seconds.
+        """
+        began = time.perf_counter()
+        with self.lock:
+            snapshot = capture(self.buffer)
+        held = time.perf_counter() - began
+        folder = write_snapshot(snapshot, Path(folder))
+        for old in sorted(p for p in folder.parent.iterdir() if p.is_dir() and not p.name.startswith("."))[:-keep]:
+            if old != folder:
+                shutil.rmtree(old, ignore_errors=True)
+        return {"bytes": snapshot.nbytes, "held_s": held, "seconds": time.perf_counter() - began}
+
+    def restore(self, folder: str) -> dict:
+        """Load a snapshot written by `snapshot` into the (fresh) buffer; returns its stats (SnapshotError if unusable)."""
+        snapshot = read_snapshot(Path(folder))
+        with self.lock:
+            restore(self.buffer, snapshot)
+            return self.buffer.stats()
 
     def stop(self) -> None:
         """Make `run` return."""

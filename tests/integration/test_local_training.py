@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import io
 import json
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from safetensors.torch import load_file
@@ -76,7 +78,13 @@ def test_deadlocking_rate_limits_are_rejected_before_anything_starts(tmp_path):
 def test_resume_continues_the_learner_the_schedule_and_the_log(tmp_path):
     first = train_local(smoke("train.episodes=4", "train.checkpoint_every=2"), tmp_path)
     state = json.loads((first.final_checkpoint / "state.json").read_text())
-    again = train_local(smoke("train.episodes=8", "train.checkpoint_every=2"), tmp_path, resume=first.final_checkpoint)
+    held = json.loads((tmp_path / "train_log.json").read_text())["replay"]
+    log = io.StringIO()
+    again = train_local(smoke("train.episodes=8", "train.checkpoint_every=2"), tmp_path, resume=first.final_checkpoint, log=log)
+    # the replay buffer comes back as it was, not empty, and goes on counting
+    assert f"replay restored from {tmp_path / 'replay' / 'final'}: {held['size']} transitions" in log.getvalue()
+    assert json.loads((tmp_path / "train_log.json").read_text())["replay"]["inserted"] > held["inserted"] > 0
+    assert sorted(p.name for p in (tmp_path / "replay").iterdir()) == ["episode_000008", "final"]  # the newest two
     resumed = json.loads((again.final_checkpoint / "state.json").read_text())
     assert resumed["counters"]["episodes"] >= 8 and resumed["updates"] > state["updates"]
     assert [e["episode"] for e in again.episodes] == list(range(1, len(again.episodes) + 1))
@@ -84,3 +92,26 @@ def test_resume_continues_the_learner_the_schedule_and_the_log(tmp_path):
     started = resumed["counters"]["workers"][0]["episodes_started"]
     assert started > state["counters"]["workers"][0]["episodes_started"]
 
+
+
+def test_a_run_stopped_at_update_100_and_resumed_is_bitwise_the_run_never_stopped(tmp_path):
+    from distpatrol.replay.snapshot import read_snapshot
+
+    common = ("train.workers=2", "train.episodes=100000", "train.eval_every=100000", "train.checkpoint_every=100000")
+    whole = train_local(smoke(*common, "learner.steps=200"), tmp_path / "whole").final_checkpoint
+    cut = train_local(smoke(*common, "learner.steps=100"), tmp_path / "cut").final_checkpoint
+    assert 100 <= json.loads((cut / "state.json").read_text())["updates"] < 200
+    again = train_local(smoke(*common, "learner.steps=200"), tmp_path / "cut", resume=cut).final_checkpoint
+    # weights, target, optimizer moments and step counts
+    for name in ("policy.safetensors", "target.safetensors", "optimizer.safetensors"):
+        a, b = load_file(str(whole / name)), load_file(str(again / name))
+        assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a), name
+    # counters, schedules and every RNG (torch's, each worker's policy, lakes and noise), as saved
+    state_a, state_b = (json.loads((c / "state.json").read_text()) for c in (whole, again))
+    assert state_a == state_b and state_a["updates"] >= 200
+    a, b = (np.load(c / "arrays.npz") for c in (whole, again))
+    assert a.files == b.files and all(np.array_equal(a[k], b[k]) for k in a.files)
+    # the replay buffer, its priorities and its sampling RNG
+    ra, rb = read_snapshot(tmp_path / "whole" / "replay" / "final"), read_snapshot(tmp_path / "cut" / "replay" / "final")
+    assert ra.meta == rb.meta and ra.arrays.keys() == rb.arrays.keys()
+    assert all(np.array_equal(ra.arrays[k], rb.arrays[k]) for k in ra.arrays)

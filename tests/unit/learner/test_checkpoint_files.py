@@ -44,6 +44,28 @@ def learner() -> Learner:
     return Learner(config=cfg, preset="fast", input_shape=(5, 28, 30), navigation=nav, layout="paper", seed=3)
 
 
+def test_a_restored_optimizer_steps_bitwise_as_the_original(tmp_path):
+    """The moments come back laid out like their (channels_last) parameters, which the fused Adam step needs."""
+    import torch
+
+    original, restored = learner(), learner()
+    torch.manual_seed(0)
+    for _ in range(2):
+        for p in original.online.parameters():
+            p.grad = torch.randn_like(p)
+        original.optimizer.step()
+    load_checkpoint(save_checkpoint(tmp_path / "ck", original, {}), restored)
+    grads = [torch.randn_like(p) for p in original.online.parameters()]
+    for net in (original, restored):
+        for p, g in zip(net.online.parameters(), grads, strict=True):
+            p.grad = g.clone()
+        net.optimizer.step()
+    assert all(torch.equal(a, b) for a, b in zip(original.online.parameters(), restored.online.parameters(), strict=True))
+    moments = [(original.optimizer.state[a], restored.optimizer.state[b])
+               for a, b in zip(original.online.parameters(), restored.online.parameters(), strict=True)]
+    assert all(torch.equal(x[k], y[k]) and x[k].stride() == y[k].stride() for x, y in moments for k in x)
+
+
 def test_a_checkpoint_lists_every_file_and_leaves_no_partial_folder(tmp_path):
     folder = save_checkpoint(tmp_path / "checkpoints" / "final", learner(), {"episodes": 1})
     files = json.loads((folder / MANIFEST_FILE).read_text())["files"]

@@ -10,9 +10,11 @@ import pytest
 
 from distpatrol.config.schema import ReplayConfig
 from distpatrol.replay import ReplayBuffer
-from distpatrol.types import StepBatch, StepState
+from distpatrol.testing.replay_batches import StateShape, buffer_contents, random_step_batch
+from distpatrol.types import StepBatch
 
 N, H, W, T = 3, 3, 4, 2
+SHAPE = StateShape(n_agents=N, height=H, width=W, trail_length=T)
 
 
 @dataclass(frozen=True)
@@ -180,42 +182,6 @@ class ReferenceBuffer(ReplayBuffer):
         return len(slots)
 
 
-def _snapshot(rb: ReplayBuffer) -> dict:
-    """Everything add may change, as plain values."""
-    st, s = rb.streams, rb.storage
-    out = {f"streams.{name}": getattr(st, name)[: st.count].copy() for name in st._GROWN}
-    out |= {"lake_streams": {w: t.tolist() for w, t in st.lake_streams.items()}, "pending": st.pending}
-    out |= {name: getattr(s, name).copy() for name in ("state_records", "outgoing", "transitions", "live")}
-    out |= {"size": s.size, "ring": s.state_writer.generation.copy(), "ring_cursor": s.state_writer.cursor}
-    out |= {"generation": rb.writer.generation.copy(), "cursor": rb.writer.cursor}
-    sampler = rb.sampler
-    if hasattr(sampler, "tree"):
-        out |= {"tree": sampler.tree.flat.copy(), "sums": sampler.tree.sums.copy(), "mins": sampler.tree.mins.copy()}
-    else:
-        out |= {"sampler.live": sampler.live.copy(), "high": sampler.high}
-    out |= {name: getattr(rb, name) for name in ("gaps", "inserted", "evicted", "next_seq")}
-    return out | {"limiter": rb.limiter.inserted}
-
-
-def _random_batch(rng, worker, seq, lakes):
-    """A batch of `lakes` with random states, flags and rewards (some lakes finished, i.e. no agent active)."""
-    b = len(lakes)
-    active = rng.random((b, N)) < 0.9
-    active[rng.random(b) < 0.05] = False
-    state = StepState(
-        idleness=rng.integers(0, 256, (b, H, W), dtype=np.uint8),
-        estimate=rng.integers(0, 256, (b, H, W), dtype=np.uint8),
-        positions=rng.integers(0, 9, (b, N, 2)).astype(np.int16), active=active,
-        trail=rng.integers(-1, 9, (b, N, T, 2)).astype(np.int16),
-    )
-    return StepBatch(
-        worker=worker, seq=seq, version=int(rng.integers(0, 1000)), lakes=np.asarray(lakes), first=rng.random(b) < 0.05,
-        state=state, actions=rng.integers(-1, 8, (b, N)).astype(np.int8),
-        rewards=rng.normal(0.0, 3.0, (b, N)).astype(np.float32), terminated=rng.random((b, N)) < 0.03,
-        valid=rng.random((b, N)) < 0.9,
-    )
-
-
 def _assert_same(a: dict, b: dict, step: int) -> None:
     assert a.keys() == b.keys()
     for key in a:
@@ -243,10 +209,10 @@ def test_add_matches_the_numpy_reference(seed, capacity, n_step, prioritized):
         seq = 0 if luck < 0.02 else seqs[worker] + int(rng.integers(1, 3)) if luck < 0.05 else seqs[worker]
         fleets[worker] = min(fleets[worker] + (luck > 0.95), max(2, ours.storage.states // 3))
         lakes = rng.permutation(fleets[worker])[: rng.integers(1, fleets[worker] + 1) if luck > 0.8 else None]
-        batch = _random_batch(rng, worker, seq, lakes)
+        batch = random_step_batch(rng, SHAPE, worker, seq, lakes)
         seqs[worker] = seq + 1
         assert ours.add(batch) == reference.add(batch)
-        _assert_same(_snapshot(ours), _snapshot(reference), step)
+        _assert_same(buffer_contents(ours), buffer_contents(reference), step)
 
 
 def test_a_batch_too_large_for_the_state_ring_changes_no_state_or_record():
@@ -255,15 +221,15 @@ def test_a_batch_too_large_for_the_state_ring_changes_no_state_or_record():
     rb = ReplayBuffer(config, n_agents=N, height=H, width=W, trail_length=T, gamma=0.9)
     rng = np.random.default_rng(0)
     for seq in range(2):
-        batch = _random_batch(rng, 0, seq, [0])
+        batch = random_step_batch(rng, SHAPE, 0, seq, [0])
         rb.add(dataclasses.replace(batch, first=np.array([seq == 0]), valid=np.ones((1, N), bool),
                                    terminated=np.zeros((1, N), bool)))
     assert rb.streams.pending == N
-    before = _snapshot(rb)
-    big = dataclasses.replace(_random_batch(rng, 0, 2, [0, 1, 2]), first=np.zeros(3, bool))
+    before = buffer_contents(rb)
+    big = dataclasses.replace(random_step_batch(rng, SHAPE, 0, 2, [0, 1, 2]), first=np.zeros(3, bool))
     with pytest.raises(ValueError, match="3 states in one batch exceed the state ring of 2"):
         rb.add(big)
-    after = _snapshot(rb)
+    after = buffer_contents(rb)
     assert after.pop("next_seq") == {0: 3} and after.pop("lake_streams") == {0: [0, 1, 2]}  # as before the kernels
     del before["next_seq"], before["lake_streams"]
     after |= {key: after[key][:1] for key in after if key.startswith("streams.")}  # the new streams are empty
