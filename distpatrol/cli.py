@@ -180,6 +180,22 @@ def build_parser() -> argparse.ArgumentParser:
     ck.add_argument("-o", "--out", type=Path, default=None, help="folder of the two runs (default: runs/chaos-worker-kill/<time>)")
     ck.add_argument("--json", action="store_true", help="print only the JSON object")
     ck.set_defaults(func=_cmd_chaos_worker_kill)
+    cc = chaos_sub.add_parser("slow-consumer", help="slow the replay service's ingest mid-run and watch the workers wait and recover", formatter_class=_formatter)
+    _add_config_args(cc)
+    cc.add_argument("--warm-up", type=float, default=60.0, help="seconds before the throttle")
+    cc.add_argument("--throttle", type=float, default=60.0, help="seconds the replay service is slowed")
+    cc.add_argument("--after", type=float, default=60.0, help="seconds watched after the throttle")
+    cc.add_argument("--delay", type=float, default=0.1, help="seconds each ingest sleeps while throttled")
+    cc.add_argument("-o", "--out", type=Path, default=None, help="run folder (default: runs/chaos-slow-consumer/<time>)")
+    cc.add_argument("--json", action="store_true", help="print only the JSON object")
+    cc.set_defaults(func=_cmd_chaos_slow_consumer)
+    cs = chaos_sub.add_parser("soak", help="a long Ray run: each role's RSS, threads, open files and metric series", formatter_class=_formatter)
+    _add_config_args(cs)
+    cs.add_argument("--minutes", type=float, default=30.0, help="length of the run")
+    cs.add_argument("--every", type=float, default=30.0, help="seconds between two polls of the processes")
+    cs.add_argument("-o", "--out", type=Path, default=None, help="run folder (default: runs/chaos-soak/<time>)")
+    cs.add_argument("--json", action="store_true", help="print only the JSON object")
+    cs.set_defaults(func=_cmd_chaos_soak)
     return parser
 
 
@@ -367,6 +383,43 @@ def _cmd_chaos_worker_kill(args: argparse.Namespace) -> int:
               f"of the fault-free run; the learner's longest pause {result['learner_longest_pause_s']['with_kills']} s")
     print(json.dumps(result))
     return 0 if result["all_recovered"] else 1
+
+
+def _cmd_chaos_slow_consumer(args: argparse.Namespace) -> int:
+    from distpatrol.chaos.slow_consumer import chaos_slow_consumer
+
+    cfg = _load(args)
+    if cfg.backend != "ray":
+        print("distpatrol: error: chaos slow-consumer needs backend: ray (the replay service is its own process)", file=sys.stderr)
+        return 2
+    out = _run_folder(cfg, args.out, "chaos-slow-consumer")
+    result = chaos_slow_consumer(
+        cfg, out, warm_up_s=args.warm_up, throttle_s=args.throttle, after_s=args.after, delay_s=args.delay
+    )
+    if not args.json:
+        rates = result["ingest_per_s"]
+        print(f"ingest {rates['before']:,} -> {rates['throttled']:,} -> {rates['after']:,} transitions/s; back to 90 % in "
+              f"{result['recovery_s']} s; dropped {result['dropped_since_throttle'] or 'nothing'}, "
+              f"{result['gaps_since_throttle']} gaps; RSS growth {result['rss_growth_mib']} MiB")
+    print(json.dumps(result))
+    return 0 if result["recovered"] and not result["dropped_since_throttle"] and not result["gaps_since_throttle"] else 1
+
+
+def _cmd_chaos_soak(args: argparse.Namespace) -> int:
+    from distpatrol.chaos.soak import chaos_soak
+
+    cfg = _load(args)
+    if cfg.backend != "ray":
+        print("distpatrol: error: chaos soak needs backend: ray (it watches each role's process)", file=sys.stderr)
+        return 2
+    out = _run_folder(cfg, args.out, "chaos-soak")
+    result = chaos_soak(cfg, out, minutes=args.minutes, every_s=args.every)
+    if not args.json:
+        for role, v in result["roles"].items():
+            print(f"{role}: RSS {v['rss_mib_when_full']} -> {v['rss_mib_at_end']} MiB ({v['rss_growth']:+.1%}), "
+                  f"threads {v['threads']}, open files {v['fds']}, series {v['max_series']}")
+    print(json.dumps(result))
+    return 0 if result["rss_flat"] and result["threads_and_fds_constant"] and result["series_bounded"] else 1
 
 
 def _cmd_models_compare(args: argparse.Namespace) -> int:

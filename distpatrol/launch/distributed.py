@@ -64,7 +64,8 @@ def train_distributed(
     Writes config.yaml, prometheus_targets.json, checkpoints, train_log.json (with every role's
     last stats) into `out`. On Ctrl-C or SIGTERM the workers stop first, the learner writes a
     last checkpoint, then every actor, Zenoh session, metrics port and the embedded Ray go away.
-    `on_status(stats, elapsed_s)` sees every poll of the roles' stats (benchmarks use it).
+    `on_status(stats, elapsed_s)` sees every poll of the roles' stats (benchmarks use it) and may
+    return calls to make, [(role, method, args)] with role "replay" or "learner" (chaos scenarios do).
     """
     out.mkdir(parents=True, exist_ok=True)
     text = dump_config(cfg)
@@ -141,7 +142,8 @@ def train_distributed(
                     **({"eval_score": record.evaluations[-1]["score"]} if record.evaluations else {}),
                 }
                 if on_status is not None:
-                    on_status(stats, elapsed)
+                    for role, method, args in on_status(stats, elapsed) or ():
+                        {"replay": roles.replay, "learner": roles.learner}[role].call(method, *args)
                 progress.update(
                     done,
                     env_steps_s=sum(w["env_steps"] for w in workers) * cfg.env.batch / max(elapsed, 1e-9),

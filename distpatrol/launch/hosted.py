@@ -15,7 +15,7 @@ from distpatrol.metrics.exporter import MetricsServer
 
 #: Role methods the driver may call, per role.
 CALLS = {
-    "replay": ("stats", "snapshot", "restore"),
+    "replay": ("stats", "snapshot", "restore", "set_ingest_delay"),
     "learner": ("stats", "publish_weights", "set_episodes", "save", "restore", "take_loss", "update", "weights_digest"),
     "worker": ("stats", "drain_episodes", "counters", "restore", "start", "step", "connect", "stop"),
 }

@@ -55,6 +55,8 @@ class ReplayService:
         self.not_ready = 0
         """Sample requests answered with "not yet" (min_size or the rate limiter)."""
         self.priority_updates = 0
+        self.ingest_delay_s = 0.0
+        """Seconds each ingest sleeps first: a slow consumer, for chaos scenarios (0: none)."""
         self.started = time.monotonic()
 
     def attach(self, transport) -> None:
@@ -85,6 +87,8 @@ class ReplayService:
 
     def ingest(self, key: str, payload: bytes) -> int:
         """Decode a transitions message and insert it; returns the agent-transitions inserted (0 when dropped)."""
+        if self.ingest_delay_s:
+            time.sleep(self.ingest_delay_s)
         try:
             batch = self.codec.decode_step_batch(payload)
         except DecodeError as error:
@@ -154,6 +158,12 @@ class ReplayService:
         with self.lock:
             restore(self.buffer, snapshot)
             return self.buffer.stats()
+
+    def set_ingest_delay(self, seconds: float) -> None:
+        """Make every ingest sleep `seconds` first (0: full speed again)."""
+        if not 0.0 <= seconds <= 10.0:
+            raise ValueError(f"ingest delay {seconds!r} s: expected 0..10")
+        self.ingest_delay_s = float(seconds)
 
     def stop(self) -> None:
         """Make `run` return."""
