@@ -189,6 +189,16 @@ def build_parser() -> argparse.ArgumentParser:
     cc.add_argument("-o", "--out", type=Path, default=None, help="run folder (default: runs/chaos-slow-consumer/<time>)")
     cc.add_argument("--json", action="store_true", help="print only the JSON object")
     cc.set_defaults(func=_cmd_chaos_slow_consumer)
+    for role, what in (("replay", "the replay service: restart, refill from its snapshot, count the loss"),
+                       ("learner", "the learner: restart from its last checkpoint while the workers go on")):
+        cr = chaos_sub.add_parser(f"{role}-kill", help=f"SIGKILL {what}", formatter_class=_formatter)
+        _add_config_args(cr)
+        cr.add_argument("--kill-at", type=float, default=90.0, help="seconds into the run of the kill")
+        cr.add_argument("--after", type=float, default=60.0, help="seconds the run goes on after the kill")
+        cr.add_argument("--snapshot-every", type=float, default=30.0, help="seconds between replay snapshots")
+        cr.add_argument("-o", "--out", type=Path, default=None, help=f"run folder (default: runs/chaos-{role}-kill/<time>)")
+        cr.add_argument("--json", action="store_true", help="print only the JSON object")
+        cr.set_defaults(func=_cmd_chaos_role_kill, role=role)
     cs = chaos_sub.add_parser("soak", help="a long Ray run: each role's RSS, threads, open files and metric series", formatter_class=_formatter)
     _add_config_args(cs)
     cs.add_argument("--minutes", type=float, default=30.0, help="length of the run")
@@ -403,6 +413,25 @@ def _cmd_chaos_slow_consumer(args: argparse.Namespace) -> int:
               f"{result['gaps_since_throttle']} gaps; RSS growth {result['rss_growth_mib']} MiB")
     print(json.dumps(result))
     return 0 if result["recovered"] and not result["dropped_since_throttle"] and not result["gaps_since_throttle"] else 1
+
+
+def _cmd_chaos_role_kill(args: argparse.Namespace) -> int:
+    from distpatrol.chaos.role_kill import chaos_role_kill
+
+    cfg = _load(args)
+    if cfg.backend != "ray":
+        print(f"distpatrol: error: chaos {args.role}-kill needs backend: ray (the {args.role} is its own process)", file=sys.stderr)
+        return 2
+    out = _run_folder(cfg, args.out, f"chaos-{args.role}-kill")
+    result = chaos_role_kill(
+        cfg, out, role=args.role, kill_at_s=args.kill_at, after_s=args.after, snapshot_every_s=args.snapshot_every
+    )
+    if not args.json:
+        print(f"{args.role} killed: noticed in {result['detected_s']} s, back in {result['back_s']} s, the learner trained "
+              f"again {result['learner_resumed_s']} s later, workers on new weights {result['workers_on_new_weights_s']} s "
+              f"later; {result['messages_lost']} messages lost, accounted exactly: {result['accounted_exactly']}")
+    print(json.dumps(result))
+    return 0 if result["within_budgets"] and result["accounted_exactly"] and not result["duplicates"] else 1
 
 
 def _cmd_chaos_soak(args: argparse.Namespace) -> int:

@@ -204,7 +204,9 @@ class TrainConfig:
     checkpoint_every: int = param(500, ge=1)
     """Checkpoint every this many training episodes (and at the end)."""
     replay_snapshots: int = param(2, ge=0)
-    """Replay snapshots kept, one per checkpoint under <run>/replay/ (0: none; a resume then starts with an empty buffer)."""
+    """Replay snapshots kept under <run>/replay/, one per checkpoint and the periodic one (0: none; a resume then starts with an empty buffer)."""
+    replay_snapshot_every_s: float = param(300.0, ge=0.0)
+    """backend ray: also snapshot the replay buffer this often (seconds), so a restarted replay service loses at most this much (0: only with checkpoints)."""
     weights_every: int = param(10, ge=1)
     """Publish the learner's weights to the workers every this many updates."""
     workers: int = param(1, ge=1, le=1024)
@@ -292,8 +294,8 @@ class RayConfig:
     """GPUs reserved for the learner (1 on a GPU node)."""
     placement: str = param("PACK", choices=("PACK", "SPREAD", "STRICT_PACK", "STRICT_SPREAD"))
     """Placement-group strategy of the roles' bundles."""
-    max_restarts: int = param(3, ge=0)
-    """Times Ray restarts a crashed env worker (the replay service and learner hold state: 0 restarts)."""
+    max_restarts: int = param(-1, ge=-1)
+    """Times Ray restarts a crashed role (-1: without limit); a restarted replay service or learner reloads its newest snapshot or checkpoint."""
 
 
 @dataclass(frozen=True)

@@ -19,8 +19,11 @@ from distpatrol.launch.local import TrainLog, resumed_log
 from distpatrol.launch.progress import Progress
 from distpatrol.launch.ray_backend import RayRoles, node_ip, start_ray, stop_ray, wait
 from distpatrol.launch.signals import StopRequest
-from distpatrol.launch.roles import env_facts, make_codec, make_keys, open_transport, resume_replay, snapshot_replay
+from distpatrol.launch.roles import (
+    PERIODIC_SNAPSHOT, env_facts, make_codec, make_keys, newest_replay_snapshots, open_transport, resume_replay, snapshot_replay,
+)
 from distpatrol.launch.wiring import metrics_hosts, plan_connects
+from distpatrol.learner.checkpoint import latest_checkpoint
 from distpatrol.metrics.exporter import MetricsServer, write_targets
 from distpatrol.transport.codec import DecodeError
 
@@ -79,8 +82,8 @@ def train_distributed(
         with StopRequest() as stop:
             roles = RayRoles(cfg, text)
 
-            def replay_snapshot(folder: str, keep: int) -> dict:
-                return roles.replay.call("snapshot", folder, keep, timeout=600)
+            def replay_snapshot(folder: str, keep: int) -> dict | None:  # None: the replay service is down
+                return roles.replay.try_call("snapshot", folder, keep, timeout=600)
 
             for info in (roles.replay_info, roles.learner_info):
                 if info["endpoints"]:
@@ -105,40 +108,50 @@ def train_distributed(
             progress = Progress("train", t.episodes, log=log, every_s=5.0)
             next_eval = (len(record.episodes) // t.eval_every + 1) * t.eval_every
             next_ckpt = (len(record.episodes) // t.checkpoint_every + 1) * t.checkpoint_every
-            begin = time.monotonic()
+            begin = last_snapshot = time.monotonic()
+            snapshot: dict = {}  # the last replay snapshot's figures
             while not stop.event.is_set():
                 stop.event.wait(t.status_every_s)
                 for worker in roles.workers:
                     for ep in worker.try_call("drain_episodes", default=[]):
                         record.episodes.append({"episode": len(record.episodes) + 1, **ep})
                 done = len(record.episodes)
-                roles.learner.call("set_episodes", done)
+                roles.learner.try_call("set_episodes", done)
                 stats = _poll(roles)
                 learner = stats["learner"]
-                loss = roles.learner.call("take_loss")
+                loss = roles.learner.try_call("take_loss", default=float("nan"))
                 if np.isfinite(loss):
                     record.updates.append({"updates": learner["updates"], "episode": done, "loss": loss})
                 for role in roles.failed():
-                    if role.name != "worker":
-                        raise RuntimeError(f"the {role.name} actor crashed; see the Ray logs under /tmp/ray/session_latest/logs")
                     role.restarts += 1
-                    print(f"[train] worker {role.ident} crashed and was restarted ({role.restarts})", file=log)
+                    print(f"[train] {role.name} {role.ident} crashed and is being restarted ({role.restarts})", file=log)
                     roles.refresh(role)
+                    if role.name == "replay":
+                        _refill_replay(out, roles, log)
+                    elif role.name == "learner":
+                        _reload_learner(out, roles, log)
                     if metrics is not None:  # its metrics moved to a new port
                         _write_targets(out, metrics, roles)
                     role.start_run()
+                if t.replay_snapshot_every_s and time.monotonic() - last_snapshot >= t.replay_snapshot_every_s:
+                    snapshot = replay_snapshot(str(out / "replay" / PERIODIC_SNAPSHOT), t.replay_snapshots) or snapshot
+                    last_snapshot = time.monotonic()
                 if evaluate is not None and done >= next_eval:
                     record.evaluations.append({"episode": done, "updates": learner["updates"], **evaluate(cfg, follower.current())})
                     next_eval += t.eval_every
                 if done >= next_ckpt:
-                    saved = roles.learner.call("save", str(out / "checkpoints" / f"episode_{done:06d}"), _counters(record, roles, stats))
-                    snapshot_replay(cfg, replay_snapshot, Path(saved))
+                    saved = roles.learner.try_call("save", str(out / "checkpoints" / f"episode_{done:06d}"), _counters(record, roles, stats))
+                    if saved is not None:  # None: the learner is being restarted
+                        snapshot_replay(cfg, replay_snapshot, Path(saved))
                     next_ckpt += t.checkpoint_every
                 elapsed = time.monotonic() - begin
                 workers = stats["workers"]
                 lag = (learner["version"] - np.mean([w["policy_version"] for w in workers])) * t.weights_every
                 stats["driver"] = {
                     "episodes": done, "policy_lag": lag, "worker_restarts": sum(w.restarts for w in roles.workers),
+                    "role_restarts": roles.replay.restarts + roles.learner.restarts,
+                    **({"replay_snapshot_s": snapshot["seconds"], "replay_snapshot_held_s": snapshot["held_s"],
+                        "replay_snapshot_bytes": snapshot["bytes"]} if snapshot else {}),
                     **({"eval_score": record.evaluations[-1]["score"]} if record.evaluations else {}),
                 }
                 if on_status is not None:
@@ -185,10 +198,15 @@ def _settle(roles: RayRoles, timeout: float = 10.0) -> dict:
     while True:
         stats = _poll(roles)
         sent = sum(w["messages_sent"] for w in stats["workers"])
-        replay = stats["replay"]
-        if replay["messages"] + sum(replay["dropped"].values()) >= sent or time.monotonic() > deadline:
+        if accounted(stats["replay"]) >= sent or time.monotonic() > deadline:
             return stats
         time.sleep(0.1)
+
+
+def accounted(replay: dict) -> int:
+    """Transition messages the replay service has accounted for: taken in, dropped, in its restored snapshot, or missing (gaps)."""
+    lost = replay["gaps"] - replay["restored_gaps"]
+    return replay["messages"] + sum(replay["dropped"].values()) + replay["restored_messages"] + lost
 
 
 def _write_targets(out: Path, metrics: MetricsServer, roles: RayRoles) -> None:
@@ -198,13 +216,38 @@ def _write_targets(out: Path, metrics: MetricsServer, roles: RayRoles) -> None:
 
 
 def _poll(roles: RayRoles) -> dict:
-    """Every role's stats (a closed worker keeps its last ones)."""
-    stats = {"replay": roles.replay.call("stats"), "learner": roles.learner.call("stats")}
-    for w in roles.workers:  # a worker being restarted keeps its last stats
-        if not w.closed:
-            w.last_stats = w.try_call("stats", default=w.last_stats)
+    """Every role's stats (a closed role, or one being restarted, keeps its last ones)."""
+    for role in roles.all:
+        if not role.closed:
+            role.last_stats = role.try_call("stats", default=role.last_stats)
+    stats = {"replay": roles.replay.last_stats, "learner": roles.learner.last_stats}
     stats["workers"] = [w.last_stats for w in roles.workers]
     return stats
+
+
+def _reload_learner(out: Path, roles: RayRoles, log: TextIO) -> None:
+    """Load the run's newest complete checkpoint into a restarted learner (its loop publishes the weights when it starts)."""
+    try:
+        folder = latest_checkpoint(out)
+    except FileNotFoundError:
+        print("[train] no checkpoint yet: the restarted learner starts from its initial weights", file=log)
+        return
+    published = (roles.learner.last_stats or {}).get("version", 0)
+    roles.learner.call("restore", str(folder), published, timeout=600)
+    print(f"[train] learner restored from {folder}; its weights go out as version {published + 1} on", file=log)
+
+
+def _refill_replay(out: Path, roles: RayRoles, log: TextIO) -> None:
+    """Load the newest complete replay snapshot of the run into a restarted replay service (empty if none)."""
+    for folder in newest_replay_snapshots(out):
+        try:
+            restored = roles.replay.call("restore", str(folder), timeout=600)
+        except ValueError as error:  # an incomplete or altered snapshot (SnapshotError): try the next newest
+            print(f"[train] {folder} cannot be used ({error})", file=log)
+            continue
+        print(f"[train] replay service restored from {folder}: {restored['size']} transitions", file=log)
+        return
+    print("[train] no usable replay snapshot: the restarted replay service starts empty", file=log)
 
 
 def _counters(record: TrainLog, roles: RayRoles, stats: dict) -> dict:

@@ -19,7 +19,7 @@ from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy  # n
 
 from distpatrol.config.load import parse_config  # noqa: E402
 from distpatrol.config.schema import ExperimentConfig  # noqa: E402
-from distpatrol.launch.wiring import plan_connects  # noqa: E402
+from distpatrol.launch.wiring import LISTENING, plan_connects, plan_listeners  # noqa: E402
 
 
 def start_ray(cfg: ExperimentConfig, run_dir: Path) -> bool:
@@ -149,37 +149,46 @@ class RayRoles:
         self.reported: dict[str, list[str]] = {}
 
         def place(index: int, cpus: float, gpus: float, restarts: int, name: str, ident: int) -> RemoteRole:
+            bundle = PlacementGroupSchedulingStrategy(self.group, placement_group_bundle_index=index)
+            # A listener's endpoints are planned on its bundle's node before it starts, so that a
+            # restarted actor (same bundle, same node) binds the same ones and its peers reconnect.
+            listen = None
+            if name in LISTENING:
+                plan = ray.remote(_plan_listeners).options(num_cpus=0.001, scheduling_strategy=bundle)
+                listen = ray.get(plan.remote(config_text, name), timeout=60)
             handle = host.options(
-                num_cpus=cpus, num_gpus=gpus, max_restarts=restarts, max_concurrency=4,
-                scheduling_strategy=PlacementGroupSchedulingStrategy(self.group, placement_group_bundle_index=index),
-            ).remote(name, config_text, ident, None, plan_connects(cfg, name, self.reported))
+                num_cpus=cpus, num_gpus=gpus, max_restarts=restarts, max_concurrency=4, scheduling_strategy=bundle,
+            ).remote(name, config_text, ident, listen, plan_connects(cfg, name, self.reported))
             return RemoteRole(name, ident, handle)
 
-        self.replay = place(0, r.replay_cpus, 0, 0, "replay", 0)
+        self.replay = place(0, r.replay_cpus, 0, r.max_restarts, "replay", 0)
         self.replay_info = json.loads(ray.get(self.replay.handle.ready.remote(), timeout=120))
         self.reported["replay"] = self.replay_info["endpoints"]
-        self.learner = place(1, r.learner_cpus, r.learner_gpus, 0, "learner", 0)
+        self.learner = place(1, r.learner_cpus, r.learner_gpus, r.max_restarts, "learner", 0)
         self.learner_info = json.loads(ray.get(self.learner.handle.ready.remote(), timeout=120))
         self.reported["learner"] = self.learner_info["endpoints"]
         self.workers = [place(2 + w, r.worker_cpus, 0, r.max_restarts, "worker", w) for w in range(cfg.train.workers)]
         self.worker_info = [json.loads(i) for i in ray.get([w.handle.ready.remote() for w in self.workers], timeout=120)]
 
-    def refresh(self, worker: RemoteRole, timeout: float = 120.0) -> dict:
-        """A restarted worker's facts (its new metrics endpoint among them), kept in worker_info.
+    def refresh(self, role: RemoteRole, timeout: float = 120.0) -> dict:
+        """A restarted role's facts (its new metrics endpoint among them), kept in replay_info, learner_info or worker_info.
 
         Waits while Ray is still bringing the actor back (it answers "unavailable" meanwhile).
         """
         deadline = time.monotonic() + timeout
         while True:
             try:
-                info = ray.get(worker.handle.ready.remote(), timeout=max(deadline - time.monotonic(), 1.0))
+                info = json.loads(ray.get(role.handle.ready.remote(), timeout=max(deadline - time.monotonic(), 1.0)))
                 break
             except ray.exceptions.ActorUnavailableError:
                 if time.monotonic() >= deadline:
                     raise
                 time.sleep(0.5)
-        self.worker_info[worker.ident] = json.loads(info)
-        return self.worker_info[worker.ident]
+        if role.name in ("replay", "learner"):
+            setattr(self, f"{role.name}_info", info)
+        else:
+            self.worker_info[role.ident] = info
+        return info
 
     @property
     def all(self) -> list[RemoteRole]:
@@ -212,6 +221,12 @@ class RayRoles:
         for role in self.all:
             ray.kill(role.handle, no_restart=True)
         remove_placement_group(self.group)
+
+
+def _plan_listeners(config_text: str, role: str) -> list[str]:
+    """Run on a role's bundle: the endpoints it will bind there (free ports found on that node)."""
+    cfg = parse_config(ExperimentConfig, config_text, source="driver config")
+    return list(plan_listeners(cfg, role, node_ip()).bind)
 
 
 def wait(refs: list, timeout: float) -> None:

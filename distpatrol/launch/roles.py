@@ -140,6 +140,17 @@ def open_transport(cfg: ExperimentConfig, *, listen: list[str] = (), connect: li
     )
 
 
+#: The replay snapshot the driver refreshes every train.replay_snapshot_every_s, under <run>/replay/.
+PERIODIC_SNAPSHOT = "periodic"
+
+
+def newest_replay_snapshots(run_dir: Path) -> list[Path]:
+    """The run's replay snapshot folders, newest first (the ones being written excluded)."""
+    folder = Path(run_dir) / "replay"
+    found = [p for p in folder.iterdir() if p.is_dir() and not p.name.startswith(".")] if folder.is_dir() else []
+    return sorted(found, key=lambda p: p.stat().st_mtime, reverse=True)
+
+
 def replay_snapshot_dir(checkpoint: Path) -> Path:
     """Where the replay snapshot taken with a checkpoint lives: <run>/replay/<checkpoint name>."""
     checkpoint = Path(checkpoint)

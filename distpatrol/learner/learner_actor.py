@@ -60,6 +60,8 @@ class LearnerActor:
         self.last_metrics: dict = {}
         self.loss_window: list[float] = []
         self.sample_age = float("nan")
+        self.unreachable_since: float | None = None
+        """When the replay service stopped answering sample requests (None: it answers)."""
         self.update_seconds = Histogram()
         """Wall time of each `train_on` (update, priorities and weights out)."""
         self.started = time.monotonic()
@@ -84,10 +86,16 @@ class LearnerActor:
         with self.lock:
             return str(save_checkpoint(Path(folder), self.learner, counters, arrays))
 
-    def restore(self, folder: str) -> dict:
-        """Load a checkpoint; returns the driver's counters saved with it."""
+    def restore(self, folder: str, min_version: int = 0) -> dict:
+        """Load a checkpoint; returns the driver's counters saved with it.
+
+        `min_version`: the newest weights version published before (a learner restarted after a
+        crash): versions go on from there, so workers and the driver take the restored weights.
+        """
         with self.lock:
-            return load_checkpoint(Path(folder), self.learner)
+            counters = load_checkpoint(Path(folder), self.learner)
+            self.learner.version = max(self.learner.version, int(min_version))
+            return counters
 
     def weights_digest(self) -> str:
         """sha256 of the online weights (safetensors bytes): equal digests, equal networks."""
@@ -158,6 +166,7 @@ class LearnerActor:
             "sample_wait_s": self.sample_wait_s,
             "update_seconds": self.update_seconds.snapshot(),
             "target_copies": self.learner.target_copies,
+            "replay_unreachable_s": time.monotonic() - since if (since := self.unreachable_since) is not None else 0.0,
             "dropped": dict(self.drops.counts),
         }
 
@@ -170,7 +179,10 @@ class LearnerActor:
         reply = self.transport.request(self.keys.sample, request, self.timeout_s)
         if reply is None:
             self.drops.add("timeout")
+            if self.unreachable_since is None:
+                self.unreachable_since = time.monotonic()
             return None
+        self.unreachable_since = None
         try:
             _, sample = self.codec.decode_sample(reply)
         except DecodeError as error:

@@ -57,9 +57,14 @@ METRICS: dict[str, Metric] = {
     "loss": Metric("learner_loss", "gauge", "Mean TD loss of the last logged window."),
     "policy_lag": Metric("policy_lag_updates", "gauge", "Learner updates since the weights the workers act with, mean over workers."),
     "sample_age": Metric("sample_age_updates", "gauge", "Learner updates since the weights that produced the last batch, mean over it."),
+    "replay_unreachable_s": Metric("learner_replay_unreachable_seconds", "gauge", "How long the replay service has not answered the learner's sample requests (0: it answers)."),
     "sample_wait_s": Metric("learner_sample_wait_seconds", "counter", "Time the learner waited for samples."),
     "update_seconds": Metric("learner_update_seconds", "histogram", "Duration of one learner update (gradient step, priorities and weights out)."),
     "worker_restarts": Metric("worker_restarts", "counter", "Env worker crashes the driver saw and restarted."),
+    "role_restarts": Metric("role_restarts", "counter", "Replay service and learner crashes the driver saw and restarted."),
+    "replay_snapshot_s": Metric("replay_snapshot_seconds", "gauge", "Duration of the last replay snapshot (copy and write)."),
+    "replay_snapshot_held_s": Metric("replay_snapshot_held_seconds", "gauge", "How long the last replay snapshot held ingest and sampling."),
+    "replay_snapshot_bytes": Metric("replay_snapshot_bytes", "gauge", "Bytes of the last replay snapshot's arrays."),
     "eval_score": Metric("evaluation_score", "gauge", "Mean final score of the greedy policy at the last in-training evaluation."),
 }
 

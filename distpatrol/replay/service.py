@@ -55,6 +55,9 @@ class ReplayService:
         self.not_ready = 0
         """Sample requests answered with "not yet" (min_size or the rate limiter)."""
         self.priority_updates = 0
+        self.restored_messages = 0
+        """Messages the restored snapshot had taken in (sequence numbers per worker, summed); 0 without one."""
+        self.restored_gaps = 0
         self.ingest_delay_s = 0.0
         """Seconds each ingest sleeps first: a slow consumer, for chaos scenarios (0: none)."""
         self.started = time.monotonic()
@@ -147,7 +150,8 @@ class ReplayService:
             snapshot = capture(self.buffer)
         held = time.perf_counter() - began
         folder = write_snapshot(snapshot, Path(folder))
-        for old in sorted(p for p in folder.parent.iterdir() if p.is_dir() and not p.name.startswith("."))[:-keep]:
+        siblings = [p for p in folder.parent.iterdir() if p.is_dir() and not p.name.startswith(".")]
+        for old in sorted(siblings, key=lambda p: p.stat().st_mtime)[:-keep]:
             if old != folder:
                 shutil.rmtree(old, ignore_errors=True)
         return {"bytes": snapshot.nbytes, "held_s": held, "seconds": time.perf_counter() - began}
@@ -157,6 +161,8 @@ class ReplayService:
         snapshot = read_snapshot(Path(folder))
         with self.lock:
             restore(self.buffer, snapshot)
+            self.restored_messages = sum(self.buffer.next_seq.values())
+            self.restored_gaps = self.buffer.gaps
             return self.buffer.stats()
 
     def set_ingest_delay(self, seconds: float) -> None:
@@ -183,6 +189,8 @@ class ReplayService:
             "samples_served": self.samples_served,
             "not_ready": self.not_ready,
             "priority_updates": self.priority_updates,
+            "restored_messages": self.restored_messages,
+            "restored_gaps": self.restored_gaps,
             **({"credits_published": self.credits_published} if self.gated else {}),
             "dropped": dict(self.drops.counts),
         }

@@ -1,4 +1,4 @@
-"""The short versions of the chaos scenarios on a real 2-CPU Ray over real Zenoh: a slow consumer and a soak."""
+"""The short versions of the chaos scenarios on a real 2-CPU Ray over real Zenoh: role kills, a slow consumer, a soak."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import json
 
 import pytest
 
+from distpatrol.chaos.role_kill import chaos_role_kill
 from distpatrol.chaos.slow_consumer import chaos_slow_consumer
 from distpatrol.chaos.soak import chaos_soak
 from distpatrol.config.load import load_config
@@ -20,7 +21,7 @@ def smoke(*overrides: str) -> ExperimentConfig:
 
 
 def test_a_slowed_replay_service_holds_the_workers_back_drops_nothing_and_recovers(tmp_path):
-    result = chaos_slow_consumer(smoke(), tmp_path, warm_up_s=8.0, throttle_s=8.0, after_s=14.0, delay_s=0.1)
+    result = chaos_slow_consumer(smoke(), tmp_path, warm_up_s=6.0, throttle_s=6.0, after_s=12.0, delay_s=0.1)
     rates = result["ingest_per_s"]
     assert rates["throttled"] < 0.5 * rates["before"], rates  # the throttle bit...
     assert result["recovered"] and rates["after"] > 0.5 * rates["before"], result  # ...and went away
@@ -29,7 +30,7 @@ def test_a_slowed_replay_service_holds_the_workers_back_drops_nothing_and_recove
 
 
 def test_a_soak_polls_every_process_and_judges_it(tmp_path):
-    result = chaos_soak(smoke("replay.capacity=300", "replay.min_size=32"), tmp_path, minutes=0.4, every_s=2.0)
+    result = chaos_soak(smoke("replay.capacity=300", "replay.min_size=32"), tmp_path, minutes=0.3, every_s=2.0)
     assert result["replay_full_at_s"] is not None and result["polls_after_full"] >= 2
     assert set(result["roles"]) == {"driver", "replay", "learner", "worker0"}
     for facts in result["roles"].values():
@@ -37,3 +38,19 @@ def test_a_soak_polls_every_process_and_judges_it(tmp_path):
         assert 0 < facts["max_series"] < 5000
     rows = json.loads((tmp_path / "soak.json").read_text())["rows"]
     assert 0 < rows[-1]["replay_size"] <= 300 and all(row["learner"]["series"] for row in rows)
+
+
+def test_a_killed_replay_service_comes_back_from_its_snapshot_and_every_message_is_accounted_for(tmp_path):
+    result = chaos_role_kill(smoke(), tmp_path, role="replay", kill_at_s=8.0, after_s=16.0, snapshot_every_s=3.0)
+    assert result["back_s"] is not None and result["replay_size"]["restored"] > 0, result
+    updates = result["learner_updates"]
+    assert result["learner_resumed_s"] is not None and updates["at_end"] > updates["after_restart"] > 0, result
+    assert result["accounted_exactly"] and result["duplicates"] == 0 and result["messages_lost"] > 0, result
+    assert result["within_budgets"], result
+
+
+def test_a_killed_learner_comes_back_from_its_checkpoint_and_the_workers_take_its_weights(tmp_path):
+    result = chaos_role_kill(smoke("train.checkpoint_every=200"), tmp_path, role="learner", kill_at_s=10.0, after_s=18.0)
+    updates = result["learner_updates"]
+    assert result["back_s"] is not None and updates["after_restart"] <= updates["before_kill"] < updates["at_end"], result
+    assert result["within_budgets"] and result["accounted_exactly"], result

@@ -161,7 +161,7 @@ def test_a_killed_worker_is_restarted_and_its_stream_goes_on(embedded_ray, tmp_p
     log = io.StringIO()
     cfg = smoke("train.workers=2", "train.episodes=200", "train.eval_every=1000")
     record = train_distributed(cfg, tmp_path, log=log, on_status=kill_worker_once)
-    assert killed and "worker 0 crashed and was restarted (1)" in log.getvalue()
+    assert killed and "worker 0 crashed and is being restarted (1)" in log.getvalue()
     # the restarted worker serves its metrics on a new port, and the targets file says so
     targets_after = json.loads((tmp_path / "prometheus_targets.json").read_text())
     assert len(worker_target(targets_before)) == len(worker_target(targets_after)) == 1

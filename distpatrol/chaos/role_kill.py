@@ -1,0 +1,117 @@
+"""The replay service or the learner killed with SIGKILL mid-run: restarted by Ray, refilled or reloaded, losses counted."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import TextIO
+
+from distpatrol.config.schema import ExperimentConfig
+from distpatrol.launch.distributed import accounted, train_distributed
+
+#: The learner must notice a dead replay service within this many seconds...
+DETECT_BUDGET_S = 10.0
+#: ...and train again this soon after a restarted role answers.
+RESUME_BUDGET_S = 10.0
+#: A killed learner must be training again from its last checkpoint this soon after the kill.
+LEARNER_BUDGET_S = 120.0
+#: Workers must act on the restarted learner's weights this soon after it answers.
+WEIGHTS_BUDGET_S = 30.0
+
+
+@dataclasses.dataclass
+class _Kill:
+    """The status hook: kills `role` once, then times detection, restart, training and the workers' weights."""
+
+    role: str
+    kill_at_s: float
+    killed_pid: int | None = None
+    killed_s: float | None = None
+    before: dict = dataclasses.field(default_factory=dict)
+    detected_s: float | None = None
+    back_s: float | None = None
+    back: dict = dataclasses.field(default_factory=dict)
+    resumed_s: float | None = None
+    weights_s: float | None = None
+    env_steps_while_down: int = 0
+    snapshot: dict = dataclasses.field(default_factory=dict)
+
+    def __call__(self, stats: dict, elapsed: float) -> None:
+        victim, learner, workers = stats[self.role], stats["learner"], stats["workers"]
+        self.snapshot = {k: v for k, v in stats["driver"].items() if k.startswith("replay_snapshot")} or self.snapshot
+        env_steps = sum(w["env_steps"] for w in workers)
+        if self.killed_pid is None:
+            if elapsed >= self.kill_at_s:
+                self.killed_pid, self.killed_s = victim["pid"], elapsed
+                self.before = {"updates": learner["updates"], "size": stats["replay"]["size"], "env_steps": env_steps,
+                               "version": learner["version"]}
+                os.kill(victim["pid"], signal.SIGKILL)
+            return
+        since = elapsed - self.killed_s
+        if self.detected_s is None and (victim["pid"] != self.killed_pid or learner.get("replay_unreachable_s", 0) > 0):
+            self.detected_s = since
+        if self.back_s is None:
+            if victim["pid"] != self.killed_pid:
+                self.back_s = since
+                self.back = {"updates": learner["updates"], "size": stats["replay"]["size"], "version": learner["version"]}
+                self.env_steps_while_down = env_steps - self.before["env_steps"]
+            return
+        if self.resumed_s is None and learner["updates"] > self.back["updates"]:
+            self.resumed_s = since - self.back_s
+        if self.weights_s is None and min(w["policy_version"] for w in workers) > self.before["version"]:
+            self.weights_s = since - self.back_s
+
+
+def chaos_role_kill(
+    cfg: ExperimentConfig, out: Path, *, role: str, kill_at_s: float = 90.0, after_s: float = 60.0,
+    snapshot_every_s: float = 30.0, log: TextIO = sys.stderr,
+) -> dict:
+    """Run `cfg`, SIGKILL `role` ("replay" or "learner") at `kill_at_s`, go on `after_s` more.
+
+    The replay service comes back refilled from the newest snapshot (one every
+    `snapshot_every_s`); the learner from the newest checkpoint (every train.checkpoint_every
+    episodes). Returns how long until the loss was noticed, until the restarted role answered,
+    until the learner trained again and until every worker acted on weights newer than before
+    the kill; and, for the replay service, the transition messages lost (sequence gaps after the
+    restore) and whether every message the workers sent is accounted for exactly, with no duplicate.
+    """
+    if role not in ("replay", "learner"):
+        raise ValueError(f"role {role!r}: expected replay or learner")
+    cfg = dataclasses.replace(cfg, train=dataclasses.replace(
+        cfg.train, eval_every=10**9, replay_snapshot_every_s=snapshot_every_s,
+    ))
+    hook = _Kill(role=role, kill_at_s=kill_at_s)
+    began = time.monotonic()
+    train_distributed(cfg, out, log=log, seconds=kill_at_s + after_s, on_status=hook)
+    settled = json.loads((out / "train_log.json").read_text())["roles"]  # once every sent message arrived
+    replay, sent = settled["replay"], sum(w["messages_sent"] for w in settled["workers"])
+    result = {
+        "bench": f"chaos_{role}_kill", "wall_s": round(time.monotonic() - began, 1),
+        "detected_s": _round(hook.detected_s), "back_s": _round(hook.back_s), "learner_resumed_s": _round(hook.resumed_s),
+        "workers_on_new_weights_s": _round(hook.weights_s),
+        "learner_updates": {"before_kill": hook.before.get("updates"), "after_restart": hook.back.get("updates"),
+                            "at_end": settled["learner"]["updates"]},
+        "env_steps_while_down": hook.env_steps_while_down,
+        "messages_sent": sent, "messages_lost": replay["gaps"] - replay["restored_gaps"],
+        "accounted_exactly": accounted(replay) == sent, "duplicates": replay["dropped"].get("duplicate", 0),
+    }
+    if role == "replay":
+        result |= {
+            "snapshot_every_s": snapshot_every_s, "last_snapshot": hook.snapshot,
+            "replay_size": {"before_kill": hook.before.get("size"), "restored": hook.back.get("size")},
+            "within_budgets": None not in (hook.detected_s, hook.resumed_s)
+            and hook.detected_s <= DETECT_BUDGET_S and hook.resumed_s <= RESUME_BUDGET_S,
+        }
+    else:
+        result["within_budgets"] = None not in (hook.back_s, hook.resumed_s, hook.weights_s) \
+            and hook.back_s + hook.resumed_s <= LEARNER_BUDGET_S and hook.weights_s <= WEIGHTS_BUDGET_S
+    return result
+
+
+def _round(value: float | None) -> float | None:
+    return round(value, 1) if value is not None else None
