@@ -76,7 +76,8 @@ groups:
         annotations:
           summary: "env workers of run {{ $labels.run }} keep crashing"
           description: >-
-            Three or more restarts in 15 minutes: a worker will soon exhaust ray.max_restarts.
+            Three or more restarts in 15 minutes: a crash loop (Ray restarts without limit unless
+            ray.max_restarts is set); see the Ray logs under /tmp/ray/session_latest/logs.
 
       - alert: DistpatrolPolicyLagHigh
         expr: distpatrol_policy_lag_updates{role="driver"} > 200
@@ -110,3 +111,23 @@ groups:
           description: >-
             The learner is bound by the replay service or the sample transport: add workers, raise
             transport.prefetch, or check the rate limiter (replay.samples_per_insert).
+
+      - alert: DistpatrolRoleRestarted
+        expr: increase(distpatrol_role_restarts_total{role="driver"}[15m]) > 0
+        labels:
+          severity: warning
+        annotations:
+          summary: "the replay service or the learner of run {{ $labels.run }} crashed and was restarted"
+          description: >-
+            A restarted replay service is refilled from its newest snapshot (the messages since are
+            counted as gaps); a restarted learner reloads its newest checkpoint.
+
+      - alert: DistpatrolReplayUnreachable
+        expr: distpatrol_learner_replay_unreachable_seconds{role="learner"} > 30
+        labels:
+          severity: critical
+        annotations:
+          summary: "the learner of run {{ $labels.run }} has had no answer from the replay service for {{ $value | printf \"%.0f\" }} s"
+          description: >-
+            Its sample requests time out: the replay service is down, restarting, or cut off from the
+            learner's Zenoh session.

@@ -142,4 +142,33 @@ tests:
           - exp_labels: {severity: critical, job: distpatrol, run: r, role: driver, id: "0"}
             exp_annotations:
               summary: "env workers of run r keep crashing"
-              description: "Three or more restarts in 15 minutes: a worker will soon exhaust ray.max_restarts."
+              description: "Three or more restarts in 15 minutes: a crash loop (Ray restarts without limit unless ray.max_restarts is set); see the Ray logs under /tmp/ray/session_latest/logs."
+
+  # The replay service killed: the learner gets no answers for a while, the driver restarts it.
+  - interval: 1m
+    input_series:
+      - series: 'distpatrol_role_restarts_total{job="distpatrol",run="r",role="driver",id="0"}'
+        values: "0x5 1x10"
+      - series: 'distpatrol_learner_replay_unreachable_seconds{job="distpatrol",run="r",role="learner",id="0"}'
+        values: "0x3 60 120 0x10"
+    alert_rule_test:
+      - eval_time: 3m
+        alertname: DistpatrolReplayUnreachable
+        exp_alerts: []
+      - eval_time: 4m
+        alertname: DistpatrolReplayUnreachable
+        exp_alerts:
+          - exp_labels: {severity: critical, job: distpatrol, run: r, role: learner, id: "0"}
+            exp_annotations:
+              summary: "the learner of run r has had no answer from the replay service for 60 s"
+              description: "Its sample requests time out: the replay service is down, restarting, or cut off from the learner's Zenoh session."
+      - eval_time: 8m
+        alertname: DistpatrolRoleRestarted
+        exp_alerts:
+          - exp_labels: {severity: warning, job: distpatrol, run: r, role: driver, id: "0"}
+            exp_annotations:
+              summary: "the replay service or the learner of run r crashed and was restarted"
+              description: "A restarted replay service is refilled from its newest snapshot (the messages since are counted as gaps); a restarted learner reloads its newest checkpoint."
+      - eval_time: 8m
+        alertname: DistpatrolReplayUnreachable
+        exp_alerts: []
