@@ -161,6 +161,8 @@ class ReplayService:
         snapshot = read_snapshot(Path(folder))
         with self.lock:
             restore(self.buffer, snapshot)
+            # what this process took in before the restore is gone with it: the gaps after it count those messages
+            self.messages = self.ingested = 0
             self.restored_messages = sum(self.buffer.next_seq.values())
             self.restored_gaps = self.buffer.gaps
             return self.buffer.stats()

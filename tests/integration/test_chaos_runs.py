@@ -45,7 +45,8 @@ def test_a_killed_replay_service_comes_back_from_its_snapshot_and_every_message_
     assert result["back_s"] is not None and result["replay_size"]["restored"] > 0, result
     updates = result["learner_updates"]
     assert result["learner_resumed_s"] is not None and updates["at_end"] > updates["after_restart"] > 0, result
-    assert result["accounted_exactly"] and result["duplicates"] == 0 and result["messages_lost"] > 0, result
+    assert result["accounted_exactly"], result
+    assert result["duplicates"] == 0 and result["messages_lost"] > 0, result
     assert result["within_budgets"], result
 
 
