@@ -379,14 +379,21 @@ def _cmd_chaos_hostile(args: argparse.Namespace) -> int:
     return 0 if result["all_rejected_and_counted"] and not result["crashes"] and result["only_valid_items_in_buffer"] else 1
 
 
+def _ray_chaos_run(args: argparse.Namespace, scenario: str):
+    """(config, run folder) of a chaos scenario on backend ray, or (None, None) after saying the config is not one."""
+    cfg = _load(args)
+    if cfg.backend != "ray":
+        print(f"distpatrol: error: chaos {scenario} needs backend: ray (it kills or watches the roles' own processes)", file=sys.stderr)
+        return None, None
+    return cfg, _run_folder(cfg, args.out, f"chaos-{scenario}")
+
+
 def _cmd_chaos_worker_kill(args: argparse.Namespace) -> int:
     from distpatrol.chaos.worker_kill import chaos_worker_kill
 
-    cfg = _load(args)
-    if cfg.backend != "ray":
-        print("distpatrol: error: chaos worker-kill needs backend: ray (its workers are Ray actors)", file=sys.stderr)
+    cfg, out = _ray_chaos_run(args, "worker-kill")
+    if cfg is None:
         return 2
-    out = _run_folder(cfg, args.out, "chaos-worker-kill")
     result = chaos_worker_kill(cfg, out, minutes=args.minutes, period_s=args.period, warm_up_s=args.warm_up)
     if not args.json:
         print(f"{result['kills']} kills, recovered in {result['recovery_s']} s; throughput {result['throughput_ratio']:.0%} "
@@ -398,11 +405,9 @@ def _cmd_chaos_worker_kill(args: argparse.Namespace) -> int:
 def _cmd_chaos_slow_consumer(args: argparse.Namespace) -> int:
     from distpatrol.chaos.slow_consumer import chaos_slow_consumer
 
-    cfg = _load(args)
-    if cfg.backend != "ray":
-        print("distpatrol: error: chaos slow-consumer needs backend: ray (the replay service is its own process)", file=sys.stderr)
+    cfg, out = _ray_chaos_run(args, "slow-consumer")
+    if cfg is None:
         return 2
-    out = _run_folder(cfg, args.out, "chaos-slow-consumer")
     result = chaos_slow_consumer(
         cfg, out, warm_up_s=args.warm_up, throttle_s=args.throttle, after_s=args.after, delay_s=args.delay
     )
@@ -418,11 +423,9 @@ def _cmd_chaos_slow_consumer(args: argparse.Namespace) -> int:
 def _cmd_chaos_role_kill(args: argparse.Namespace) -> int:
     from distpatrol.chaos.role_kill import chaos_role_kill
 
-    cfg = _load(args)
-    if cfg.backend != "ray":
-        print(f"distpatrol: error: chaos {args.role}-kill needs backend: ray (the {args.role} is its own process)", file=sys.stderr)
+    cfg, out = _ray_chaos_run(args, f"{args.role}-kill")
+    if cfg is None:
         return 2
-    out = _run_folder(cfg, args.out, f"chaos-{args.role}-kill")
     result = chaos_role_kill(
         cfg, out, role=args.role, kill_at_s=args.kill_at, after_s=args.after, snapshot_every_s=args.snapshot_every
     )
@@ -437,11 +440,9 @@ def _cmd_chaos_role_kill(args: argparse.Namespace) -> int:
 def _cmd_chaos_soak(args: argparse.Namespace) -> int:
     from distpatrol.chaos.soak import chaos_soak
 
-    cfg = _load(args)
-    if cfg.backend != "ray":
-        print("distpatrol: error: chaos soak needs backend: ray (it watches each role's process)", file=sys.stderr)
+    cfg, out = _ray_chaos_run(args, "soak")
+    if cfg is None:
         return 2
-    out = _run_folder(cfg, args.out, "chaos-soak")
     result = chaos_soak(cfg, out, minutes=args.minutes, every_s=args.every)
     if not args.json:
         for role, v in result["roles"].items():
