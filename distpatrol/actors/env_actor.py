@@ -6,6 +6,7 @@ import threading
 import time
 
 from distpatrol.actors.credit_gate import CreditGate
+from distpatrol.actors.vae_sync import VAESync
 from distpatrol.actors.worker import EnvWorker
 from distpatrol.transport.codec import Codec, DecodeError, DropCounts
 from distpatrol.transport.keys import Keys
@@ -19,10 +20,14 @@ class EnvActor:
     version); they are loaded between steps, never during one. Finished episodes queue up until
     `drain_episodes` takes them. `run` loops until `stop`; the local backend calls `step` instead.
     With `credits` (replay.samples_per_insert set), `run` steps only while the replay service's
-    insert credits allow (CreditGate).
+    insert credits allow (CreditGate). With `vae_examples_every` (vae.online), it also sends VAE
+    training examples and loads broadcast VAE weights between steps (`VAESync`).
     """
 
-    def __init__(self, worker: EnvWorker, codec: Codec, keys: Keys, transport, *, credits: bool = False):
+    def __init__(
+        self, worker: EnvWorker, codec: Codec, keys: Keys, transport, *, credits: bool = False,
+        vae_examples_every: int | None = None,
+    ):
         self.worker = worker
         self.codec = codec
         self.publisher = transport.publisher(keys.transitions(worker.worker_id))
@@ -35,6 +40,9 @@ class EnvActor:
         self._episodes_lock = threading.Lock()
         self._stop = threading.Event()
         self.drops = DropCounts()
+        self.vae = None if vae_examples_every is None else VAESync(
+            worker.worker_id, worker.env, codec, keys, transport, self.drops, every=vae_examples_every,
+        )
         self.env_steps = 0
         self.episodes = 0
         self.messages_sent = 0
@@ -71,15 +79,21 @@ class EnvActor:
     def start(self) -> None:
         """Reset every lake and publish their initial states."""
         self.apply_weights()
+        if self.vae is not None:
+            self.vae.apply_weights()
         self._publish(self.worker.start())
 
     def step(self) -> list[dict]:
-        """Apply newer weights, take one vectorized step and publish it; returns the episodes it finished."""
+        """Apply newer weights, take one vectorized step and publish it (and VAE examples when due); returns the episodes it finished."""
         self.apply_weights()
+        if self.vae is not None:
+            self.vae.apply_weights()
         batches, finished = self.worker.step()
         for batch in batches:
             self._publish(batch)
         self.env_steps += 1
+        if self.vae is not None:
+            self.vae.after_step(self.env_steps)
         if finished:
             self.episodes += len(finished)
             with self._episodes_lock:
@@ -132,6 +146,7 @@ class EnvActor:
             "epsilon": float(self.worker.lake_epsilon.mean()),
             "dropped": dict(self.drops.counts),
             **({"credit_wait_s": self.gate.waited_s} if self.gate is not None else {}),
+            **(self.vae.stats() if self.vae is not None else {}),
         }
 
     def _publish(self, batch: StepBatch) -> None:

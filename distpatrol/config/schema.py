@@ -380,6 +380,23 @@ class VAEConfig:
     """Torch threads for training."""
     seed: int = param(0, ge=0)
     """Seed of the weights' initialisation, the shuffling and the noise."""
+    online: bool = False
+    """distpatrol train: keep training the workers' VAE-UNet estimator (env.estimator vae_unet) in the learner, from examples the workers send."""
+    examples_every: int = param(100, ge=1)
+    """Online: each worker sends one (observation, ground truth) example per lake every this many env steps."""
+    online_every: int = param(10, ge=1)
+    """Online: the learner makes one VAE update per this many Q-network updates, once it holds online_batch examples."""
+    online_batch: int = param(16, ge=2)
+    """Online: examples per VAE update, drawn from the learner's buffer (at least 2, for BatchNorm)."""
+    online_buffer: int = param(2048, ge=2)
+    """Online: the most recent examples the learner keeps; each one past it pushes out the oldest (counted)."""
+    weights_every: int = param(10, ge=1)
+    """Online: publish the VAE weights to the workers every this many VAE updates."""
+
+    def check(self) -> None:
+        """Cross-field rules."""
+        if self.online_buffer < self.online_batch:
+            raise Invalid("online_buffer", f"must hold at least online_batch = {self.online_batch} examples, got {self.online_buffer}")
 
 
 @dataclass(frozen=True)
@@ -419,3 +436,5 @@ class ExperimentConfig:
         """Cross-section rules."""
         if self.backend == "ray" and self.transport.kind == "loopback":
             raise Invalid("transport.kind", "backend ray runs roles in separate processes: it needs transport.kind zenoh")
+        if self.vae.online and self.env.estimator != "vae_unet":
+            raise Invalid("vae.online", f"online VAE training needs env.estimator vae_unet, got {self.env.estimator}")

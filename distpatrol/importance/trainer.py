@@ -13,7 +13,8 @@ from distpatrol.config.schema import VAEConfig
 from distpatrol.importance.dataset import DatasetError
 from distpatrol.importance.dataset_split import DatasetSplit
 from distpatrol.importance.missions import BENCHMARKS
-from distpatrol.models.vae_loss import PAPER_WEIGHTS, VAELoss
+from distpatrol.models.vae_loss import PAPER_WEIGHTS
+from distpatrol.models.vae_step import VAEUpdate
 from distpatrol.models.vae_unet import VAEUNet
 
 #: Adam learning rates of the paper's Table 3, per benchmark (WQP = shekel).
@@ -28,6 +29,11 @@ class VAEHyper:
     recon_weight: float
     kl_weight: float
     perceptual_weight: float
+
+    @property
+    def weights(self) -> tuple[float, float, float]:
+        """(beta0, beta1, beta2) of Eq. 12."""
+        return self.recon_weight, self.kl_weight, self.perceptual_weight
 
     @classmethod
     def resolve(cls, vae: VAEConfig, benchmark: str) -> VAEHyper:
@@ -66,16 +72,14 @@ class VAETrainer:
     ):
         if len(val) == 0:
             raise DatasetError("the dataset has no validation ground truths; make one with --val >= 1")
-        self.model = model.to(device)
+        self.update = VAEUpdate(model, train.mask, lr=hyper.lr, weights=hyper.weights, perceptual=perceptual, device=device)
+        self.model, self.loss, self.optimizer = self.update.model, self.update.loss, self.update.optimizer
         self.hyper = hyper
         self.train, self.val = train, val
         self.batch_size = batch_size
         self.seed = seed
         self.device = device
-        self.loss = VAELoss(train.mask, recon_weight=hyper.recon_weight, kl_weight=hyper.kl_weight,
-                            perceptual_weight=hyper.perceptual_weight, perceptual=perceptual).to(device)
-        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=hyper.lr)
-        self._mask = torch.tensor(train.mask, dtype=torch.float32, device=device)
+        self._mask = self.update.mask
 
     def train_epoch(self, epoch: int, on_batch: Callable[[int, float], None] | None = None) -> dict[str, float]:
         """One pass over the training split; the sample-weighted mean of each loss term, samples and seconds.
@@ -92,10 +96,7 @@ class VAETrainer:
             if len(index) < 2:
                 continue
             obs, truth = (torch.from_numpy(a).to(self.device) for a in self.train.batch(index))
-            terms = self.loss(self.model(obs, truth, self._mask), truth)
-            self.optimizer.zero_grad(set_to_none=True)
-            terms.total.backward()
-            self.optimizer.step()
+            terms = self.update.step(obs, truth)
             sums += len(index) * np.array([t.item() for t in terms])
             seen += len(index)
             if on_batch is not None:

@@ -232,8 +232,9 @@ def _reload_learner(out: Path, roles: RayRoles, log: TextIO) -> None:
     except FileNotFoundError:
         print("[train] no checkpoint yet: the restarted learner starts from its initial weights", file=log)
         return
-    published = (roles.learner.last_stats or {}).get("version", 0)
-    roles.learner.call("restore", str(folder), published, timeout=600)
+    last = roles.learner.last_stats or {}
+    published = last.get("version", 0)
+    roles.learner.call("restore", str(folder), published, last.get("vae_version", 0), timeout=600)
     print(f"[train] learner restored from {folder}; its weights go out as version {published + 1} on", file=log)
 
 

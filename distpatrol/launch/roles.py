@@ -14,9 +14,13 @@ from distpatrol.actors.worker import EnvWorker
 from distpatrol.agents.dqn.networks import DuelingQNetwork
 from distpatrol.agents.dqn.policy import QPolicy
 from distpatrol.config.schema import ExperimentConfig
+from distpatrol.importance.trainer import VAEHyper
 from distpatrol.launch.envs import make_vec_env
 from distpatrol.learner.learner import Learner
 from distpatrol.learner.learner_actor import LearnerActor
+from distpatrol.learner.online_vae import OnlineVAE
+from distpatrol.models.vae_checkpoint import load_vae
+from distpatrol.models.vae_step import VAEUpdate
 from distpatrol.replay.buffer import ReplayBuffer
 from distpatrol.replay.rate_limiter import check_rate_limits
 from distpatrol.replay.service import ReplayService
@@ -79,7 +83,8 @@ def make_env_actor(cfg: ExperimentConfig, worker_id: int, transport, facts: EnvF
         n_workers=cfg.train.workers,
     )
     credits = cfg.replay.samples_per_insert is not None
-    return EnvActor(worker, make_codec(cfg, facts), make_keys(cfg), transport, credits=credits)
+    every = cfg.vae.examples_every if cfg.vae.online else None
+    return EnvActor(worker, make_codec(cfg, facts), make_keys(cfg), transport, credits=credits, vae_examples_every=every)
 
 
 def make_replay_service(cfg: ExperimentConfig, transport, *, facts: EnvFacts | None = None) -> ReplayService:
@@ -98,7 +103,7 @@ def make_replay_service(cfg: ExperimentConfig, transport, *, facts: EnvFacts | N
 
 
 def make_learner_actor(cfg: ExperimentConfig, transport, *, prefetch: int, facts: EnvFacts | None = None) -> LearnerActor:
-    """The learner behind the transport (prefetch 0: one synchronous request per update)."""
+    """The learner behind the transport (prefetch 0: one synchronous request per update), training the VAE too with vae.online."""
     facts = facts or env_facts(cfg)
     learner = Learner(
         config=cfg.learner, preset=cfg.agent.network, input_shape=(facts.channels, facts.height, facts.width),
@@ -107,8 +112,17 @@ def make_learner_actor(cfg: ExperimentConfig, transport, *, prefetch: int, facts
     return LearnerActor(
         learner, make_codec(cfg, facts), make_keys(cfg), transport, replay=cfg.replay,
         total_episodes=cfg.train.episodes, weights_every=cfg.train.weights_every, prefetch=prefetch,
-        timeout_s=cfg.transport.sample_timeout_s,
+        timeout_s=cfg.transport.sample_timeout_s, vae=make_online_vae(cfg, facts, learner.device) if cfg.vae.online else None,
     )
+
+
+def make_online_vae(cfg: ExperimentConfig, facts: EnvFacts, device: torch.device) -> OnlineVAE:
+    """The learner's online VAE: the workers' starting weights (env.estimator_weights), Adam and the loss of vae.*."""
+    mask = facts.navigation > 0
+    model, _ = load_vae(cfg.env.estimator_weights)
+    hyper = VAEHyper.resolve(cfg.vae, cfg.env.benchmark)
+    update = VAEUpdate(model, mask, lr=hyper.lr, weights=hyper.weights, perceptual=cfg.vae.perceptual, device=device)
+    return OnlineVAE(update, cfg.vae, height=mask.shape[0], width=mask.shape[1], seed=cfg.run.seed)
 
 
 def tls_files(cfg: ExperimentConfig, role: str) -> TlsFiles | None:

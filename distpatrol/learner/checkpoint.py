@@ -15,20 +15,27 @@ from safetensors.torch import load_file, save_file
 
 from distpatrol.agents.dqn.weights import POLICY_FILE, save_network
 from distpatrol.learner.learner import Learner
+from distpatrol.learner.online_vae import OnlineVAE
+from distpatrol.models.vae_checkpoint import save_vae
 from distpatrol.sealed import MANIFEST_FILE, SealError, verify_sealed, write_sealed
 
 TARGET_FILE = "target.safetensors"
 OPTIMIZER_FILE = "optimizer.safetensors"
 STATE_FILE = "state.json"
 ARRAYS_FILE = "arrays.npz"
+VAE_FILE = "vae.safetensors"
+"""Online VAE training (vae.online): the VAE-UNet's weights, a file `load_vae` reads."""
+VAE_OPTIMIZER_FILE = "vae_optimizer.safetensors"
 
 
 class CheckpointError(SealError):
     """A checkpoint folder that is incomplete or altered; the message names the folder and the file."""
 
 
-def save_checkpoint(folder: Path, learner: Learner, counters: dict, arrays: dict[str, np.ndarray] | None = None) -> Path:
-    """Write the learner, the loop's counters (and its `arrays`, e.g. worker states) to `folder`, atomically; returns it."""
+def save_checkpoint(
+    folder: Path, learner: Learner, counters: dict, arrays: dict[str, np.ndarray] | None = None, vae: OnlineVAE | None = None,
+) -> Path:
+    """Write the learner, the loop's counters (and its `arrays`, e.g. worker states, and the online `vae`) to `folder`, atomically; returns it."""
 
     def fill(partial: Path) -> None:
         save_network(learner.online, partial / POLICY_FILE, layout=learner.layout)
@@ -45,6 +52,8 @@ def save_checkpoint(folder: Path, learner: Learner, counters: dict, arrays: dict
             "torch_rng": torch.get_rng_state().tolist(),
             "counters": counters,
         }
+        if vae is not None:
+            state["vae"] = _save_vae(partial, vae)
         (partial / STATE_FILE).write_text(json.dumps(state, indent=1))
         if arrays:
             np.savez(partial / ARRAYS_FILE, **arrays)
@@ -73,8 +82,9 @@ def verify_checkpoint(folder: Path) -> None:
         raise CheckpointError(f"{error}: the checkpoint cannot be used") from None
 
 
-def load_checkpoint(folder: Path, learner: Learner) -> dict:
-    """Restore a learner saved by save_checkpoint, after `verify_checkpoint`; returns the loop's counters."""
+def load_checkpoint(folder: Path, learner: Learner, vae: OnlineVAE | None = None) -> dict:
+    """Restore a learner (and the online `vae`, if the checkpoint has one) saved by save_checkpoint, after
+    `verify_checkpoint`; returns the loop's counters."""
     verify_checkpoint(folder)
     state = json.loads((folder / STATE_FILE).read_text())
     device = learner.device
@@ -87,7 +97,27 @@ def load_checkpoint(folder: Path, learner: Learner) -> dict:
     learner.target_copies = state["target_copies"]
     learner.next_copy_episode = state["next_copy_episode"]
     torch.set_rng_state(torch.tensor(state["torch_rng"], dtype=torch.uint8))
+    if vae is not None and "vae" in state:
+        _load_vae(folder, vae, state["vae"])
     return state["counters"]
+
+
+def _save_vae(folder: Path, vae: OnlineVAE) -> dict:
+    """Write the online VAE's weights and Adam moments; its counters, optimizer groups and RNG, for state.json."""
+    save_vae(vae.update.model, folder / VAE_FILE, info={"online_updates": vae.updates, "version": vae.version})
+    tensors, groups = _flatten_optimizer(vae.update.optimizer.state_dict())
+    save_file(tensors, str(folder / VAE_OPTIMIZER_FILE))
+    return {"updates": vae.updates, "version": vae.version, "weights_published": vae.weights_published,
+            "loss": vae.loss, "param_groups": groups, "rng": vae.rng.bit_generator.state}
+
+
+def _load_vae(folder: Path, vae: OnlineVAE, state: dict) -> None:
+    device = vae.update.device
+    vae.update.model.load_state_dict({k: v.to(device) for k, v in load_file(str(folder / VAE_FILE)).items()})
+    vae.update.optimizer.load_state_dict(_unflatten_optimizer(load_file(str(folder / VAE_OPTIMIZER_FILE)), state["param_groups"]))
+    vae.updates, vae.version, vae.weights_published = state["updates"], state["version"], state["weights_published"]
+    vae.loss = state["loss"]
+    vae.rng.bit_generator.state = state["rng"]
 
 
 def latest_checkpoint(run_dir: Path) -> Path:

@@ -15,6 +15,7 @@ from distpatrol.agents.dqn.weights import weights_to_bytes
 from distpatrol.config.schema import ReplayConfig
 from distpatrol.learner.checkpoint import load_checkpoint, save_checkpoint
 from distpatrol.learner.learner import Learner
+from distpatrol.learner.online_vae import OnlineVAE
 from distpatrol.metrics.histogram import Histogram
 from distpatrol.transport.codec import Codec, DecodeError, DropCounts
 from distpatrol.transport.keys import Keys
@@ -27,7 +28,9 @@ class LearnerActor:
     Samples come from the replay service's queryable. With `prefetch` > 0 a thread keeps that many
     requests answered ahead (`run`), so an update never waits on one round trip; with 0 each
     `update` asks and waits (the local backend, deterministic). After each update the new
-    priorities are published; every `weights_every` updates, the weights too.
+    priorities are published; every `weights_every` updates, the weights too. With `vae` (vae.online)
+    it also trains the workers' VAE-UNet estimator between Q updates (`OnlineVAE`); a restored one
+    re-broadcasts its weights with the next Q-network weights.
     """
 
     #: Pause before asking again after a "not yet" reply.
@@ -35,7 +38,7 @@ class LearnerActor:
 
     def __init__(
         self, learner: Learner, codec: Codec, keys: Keys, transport, *, replay: ReplayConfig, total_episodes: int,
-        weights_every: int, prefetch: int = 0, timeout_s: float = 5.0,
+        weights_every: int, prefetch: int = 0, timeout_s: float = 5.0, vae: OnlineVAE | None = None,
     ):
         self.learner = learner
         self.codec = codec
@@ -53,6 +56,11 @@ class LearnerActor:
         self.lock = threading.Lock()
         """Serialises updates with the driver's calls (target copies, checkpoints) on other threads."""
         self.drops = DropCounts()
+        self.vae = vae
+        self._vae_restored = False
+        """A restored VAE whose weights go out with the next Q-network weights."""
+        if vae is not None:
+            vae.attach(codec, keys, transport, self.drops)
         self.episodes = 0
         self.request_id = 0
         self.weights_published = 0
@@ -79,22 +87,30 @@ class LearnerActor:
             msg = self.learner.get_weights()
         self.weights.put(self.codec.encode_weights(msg, "qnet"))
         self.weights_published += 1
+        if self._vae_restored:
+            with self.lock:
+                self.vae.publish()
+            self._vae_restored = False
         return msg.version
 
     def save(self, folder: str, counters: dict, arrays: dict | None = None) -> str:
         """Checkpoint the learner and the driver's counters (and arrays, e.g. worker states) into `folder`."""
         with self.lock:
-            return str(save_checkpoint(Path(folder), self.learner, counters, arrays))
+            return str(save_checkpoint(Path(folder), self.learner, counters, arrays, self.vae))
 
-    def restore(self, folder: str, min_version: int = 0) -> dict:
+    def restore(self, folder: str, min_version: int = 0, min_vae_version: int = 0) -> dict:
         """Load a checkpoint; returns the driver's counters saved with it.
 
-        `min_version`: the newest weights version published before (a learner restarted after a
-        crash): versions go on from there, so workers and the driver take the restored weights.
+        `min_version` (`min_vae_version`): the newest Q-network (VAE) weights version published
+        before (a learner restarted after a crash): versions go on from there, so workers and the
+        driver take the restored weights.
         """
         with self.lock:
-            counters = load_checkpoint(Path(folder), self.learner)
+            counters = load_checkpoint(Path(folder), self.learner, self.vae)
             self.learner.version = max(self.learner.version, int(min_version))
+            if self.vae is not None:
+                self.vae.version = max(self.vae.version, int(min_vae_version))
+                self._vae_restored = self.vae.updates > 0
             return counters
 
     def weights_digest(self) -> str:
@@ -118,6 +134,8 @@ class LearnerActor:
         began = time.perf_counter()
         with self.lock:
             metrics, priorities = self.learner.step(sample)
+            if self.vae is not None:
+                self.vae.after_q_update(self.learner.updates)
         self.priorities.put(self.codec.encode_priorities(sample.info.index, sample.info.generation, priorities))
         self.sample_age = float(self.learner.version - np.mean(sample.version)) * self.weights_every
         if self.learner.updates % self.weights_every == 0:
@@ -168,6 +186,7 @@ class LearnerActor:
             "target_copies": self.learner.target_copies,
             "replay_unreachable_s": time.monotonic() - since if (since := self.unreachable_since) is not None else 0.0,
             "dropped": dict(self.drops.counts),
+            **(self.vae.stats() if self.vae is not None else {}),
         }
 
     # ------------------------------------------------------------------ samples

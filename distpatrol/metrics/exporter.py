@@ -65,6 +65,14 @@ METRICS: dict[str, Metric] = {
     "replay_snapshot_s": Metric("replay_snapshot_seconds", "gauge", "Duration of the last replay snapshot (copy and write)."),
     "replay_snapshot_held_s": Metric("replay_snapshot_held_seconds", "gauge", "How long the last replay snapshot held ingest and sampling."),
     "replay_snapshot_bytes": Metric("replay_snapshot_bytes", "gauge", "Bytes of the last replay snapshot's arrays."),
+    "vae_updates": Metric("learner_vae_updates", "counter", "Online VAE-UNet updates (vae.online)."),
+    "vae_loss": Metric("learner_vae_loss", "gauge", "Loss (Eq. 12) of the last online VAE-UNet update."),
+    "vae_examples_received": Metric("learner_vae_examples_received", "counter", "VAE training examples the learner took in."),
+    "vae_examples_dropped": Metric("learner_vae_examples_dropped", "counter", "VAE training examples pushed out of the learner's full buffer."),
+    "vae_weights_published": Metric("learner_vae_weights_published", "counter", "VAE-UNet weight versions published by the learner."),
+    "vae_examples_sent": Metric("vae_examples_sent", "counter", "VAE training examples sent by the worker."),
+    "vae_weights_applied": Metric("vae_weights_applied", "counter", "VAE-UNet weight versions loaded by the worker."),
+    "vae_version": Metric("vae_version", "gauge", "Version of the VAE-UNet weights: published (learner) or in use (worker)."),
     "eval_score": Metric("evaluation_score", "gauge", "Mean final score of the greedy policy at the last in-training evaluation."),
 }
 

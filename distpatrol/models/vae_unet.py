@@ -220,6 +220,10 @@ class VAEUNetEstimator:
         self.sample_map.update(rows, cols, values, valid)
         self._estimate = None
 
+    def invalidate(self) -> None:
+        """Forget the cached estimate, after the model's weights changed."""
+        self._estimate = None
+
     def observation(self) -> np.ndarray:
         """The network input (B, 2, H, W) float32: visit mask and sample map (`SampleMap.observation`)."""
         return self.sample_map.observation()

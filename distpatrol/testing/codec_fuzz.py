@@ -21,7 +21,7 @@ from distpatrol.types import Sample, SampleInfo, StepBatch, StepState, WeightsMs
 CODEC = Codec(Limits(n_agents=2, height=4, width=5, trail_length=3, max_lakes=8, max_sample=16, max_message_bytes=1 << 16))
 DECODERS = (
     CODEC.decode_step_batch, CODEC.decode_sample_request, CODEC.decode_sample, CODEC.decode_priorities,
-    CODEC.decode_weights, CODEC.decode_credits,
+    CODEC.decode_weights, CODEC.decode_credits, CODEC.decode_vae_examples,
 )
 
 
@@ -49,6 +49,7 @@ def seeds() -> list[bytes]:
         CODEC.encode_step_batch(batch), CODEC.encode_sample_request(8, 0.4, 1), CODEC.encode_sample(sample, 2),
         CODEC.encode_priorities(index, index, np.ones(3)), CODEC.encode_weights(WeightsMsg(1, b"w" * 32), "qnet"),
         CODEC.encode_credits(4, index),
+        CODEC.encode_vae_examples(1, np.ones((2, 4, 5), bool), np.full((2, 4, 5), 0.5, np.float32), np.zeros((2, 4, 5), np.float32)),
     ]
 
 

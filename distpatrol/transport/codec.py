@@ -43,6 +43,7 @@ _SAMPLE_BODY_KEYS = frozenset(
 _PRIORITY_KEYS = frozenset({"v", "k", "index", "generation", "priorities"})
 _WEIGHTS_KEYS = frozenset({"v", "k", "net", "version", "sha256", "blob"})
 _CREDIT_KEYS = frozenset({"v", "k", "share", "next_seq"})
+_VAE_EXAMPLE_KEYS = frozenset({"v", "k", "worker", "visited", "samples", "truth"})
 
 
 class DecodeError(ValueError):
@@ -113,6 +114,19 @@ class Credits:
     """(W,) int64: per worker, the sequence number after the last message ingested (0: none yet)."""
 
 
+@dataclass(frozen=True, eq=False)
+class VAEExamples:
+    """A worker's (partial observation, ground truth) pairs for online VAE training, one row per lake."""
+
+    worker: int
+    visited: np.ndarray
+    """(R, H, W) bool: the visit mask M^t."""
+    samples: np.ndarray
+    """(R, H, W) float32 in [0, 1]: the sample map Y^t."""
+    truth: np.ndarray
+    """(R, H, W) float32 in [0, 1]: the ground truth."""
+
+
 @dataclass
 class DropCounts:
     """Rejected messages by reason, for receivers' stats and metrics (thread-safe)."""
@@ -133,7 +147,7 @@ class DropCounts:
 
 
 class Codec:
-    """Encodes the six messages and decodes them strictly against `Limits`.
+    """Encodes the seven messages and decodes them strictly against `Limits`.
 
     Every message is a msgpack map `{"v": SCHEMA_VERSION, "k": kind, ...}` with exactly its keys;
     an array is `{"b": raw bytes, "d": numpy dtype string, "s": shape}`. Encoders convert to the
@@ -387,6 +401,34 @@ class Codec:
         share = _int(msg, "share")
         next_seq = _nonnegative(_array(msg["next_seq"], "next_seq", _I64, (None,), lim.max_workers), "next_seq")
         return Credits(share=share, next_seq=next_seq)
+
+    # ------------------------------------------------------------------ VAE examples
+    def encode_vae_examples(self, worker: int, visited: np.ndarray, samples: np.ndarray, truth: np.ndarray) -> bytes:
+        """A worker's VAE training examples: visit masks, sample maps and ground truths, (R, H, W) each."""
+        return _pack(
+            "vae_examples", worker=int(worker), visited=_wire("visited", visited, _BOOL),
+            samples=_wire("samples", samples, _F32), truth=_wire("truth", truth, _F32),
+        )
+
+    def decode_vae_examples(self, data: bytes) -> VAEExamples:
+        """1..max_lakes examples on the height x width map with finite maps in [0, 1], or DecodeError.
+
+        A low-rate message: its values are checked with numpy, not with compiled checks.
+        """
+        lim = self.limits
+        msg = _unpack(data, "vae_examples", _VAE_EXAMPLE_KEYS, lim.max_message_bytes)
+        worker = _int(msg, "worker")
+        tail = (lim.height, lim.width)
+        visited = _array(msg["visited"], "visited", _BOOL, (None, *tail), lim.max_lakes)
+        maps = {}
+        for name in ("samples", "truth"):
+            values = _array(msg[name], name, _F32, visited.shape)
+            if not np.isfinite(values).all():
+                raise DecodeError("non_finite", f"{name}: NaN or infinite values")
+            if values.min() < 0.0 or values.max() > 1.0:
+                raise DecodeError("value", f"{name}: expected values in [0, 1]")
+            maps[name] = values
+        return VAEExamples(worker=worker, visited=visited, **maps)
 
     # ------------------------------------------------------------------ weights
     def encode_weights(self, msg: WeightsMsg, net: str) -> bytes:

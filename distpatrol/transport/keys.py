@@ -89,6 +89,11 @@ class Keys:
         """Where worker `worker` publishes VAE training examples."""
         return f"{self.prefix}/vae/examples/{_index('worker', worker)}"
 
+    @property
+    def vae_examples_all(self) -> str:
+        """Every worker's VAE training examples (one `*` chunk)."""
+        return f"{self.prefix}/vae/examples/*"
+
     def alive(self, role: str, ident: int | str) -> str:
         """Liveliness token of one role instance, e.g. alive("worker", 2)."""
         ident = str(_index("ident", ident)) if isinstance(ident, int) else _chunk("ident", ident)

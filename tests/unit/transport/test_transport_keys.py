@@ -21,6 +21,7 @@ def test_every_key_lives_under_the_run_prefix():
     assert k.priorities == "distpatrol/run-1.a_b/replay/priorities"
     assert (k.params("qnet"), k.params("vae")) == ("distpatrol/run-1.a_b/params/qnet", "distpatrol/run-1.a_b/params/vae")
     assert k.vae_examples(0) == "distpatrol/run-1.a_b/vae/examples/0"
+    assert k.vae_examples_all == "distpatrol/run-1.a_b/vae/examples/*"
     assert k.alive("worker", 2) == "distpatrol/run-1.a_b/alive/worker/2"
     assert k.alive("learner", "main") == "distpatrol/run-1.a_b/alive/learner/main"
 
