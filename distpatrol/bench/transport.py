@@ -20,6 +20,8 @@ from distpatrol.transport.zenoh import ZenohTransport
 
 #: Run names of the two phases' keys: into the replay service, then raw.
 RUNS = ("bench-ingest", "bench-raw")
+#: Most messages per second a phase may send (its batches are built before its clock starts).
+MAX_RATE = 20_000
 #: How long to wait for the publisher to connect, and for the last messages of a phase.
 WAIT_S = 30.0
 
@@ -32,9 +34,10 @@ def bench_transport(
 
     A spawned child connects to this process's listener on 127.0.0.1 and publishes, for `seconds`
     per phase, synthetic StepBatches of one worker (`lakes` x `n_agents`, episodes restarting every
-    EPISODE_STEPS steps). Phase 1 encodes each batch (its seq grows) and this process decodes and
-    inserts it with `ReplayService.ingest`; phase 2 puts already-encoded bytes of the same stream
-    and the receiver only counts them. Rates run from the first to the last receipt of a phase; raw
+    EPISODE_STEPS steps). Phase 1 encodes each batch (its seq grows; the batches are built before the
+    clock starts, at most MAX_RATE per second) and this process decodes and inserts it with
+    `ReplayService.ingest`; phase 2 puts already-encoded bytes of the same stream and the receiver
+    only counts them. Rates run from the first to the last receipt of a phase; raw
     transitions/s takes phase 1's transitions per message.
 
     Returns:
@@ -156,15 +159,19 @@ def _publish(
         for run, encoded in zip(RUNS, (False, True)):
             rng = np.random.default_rng(seed)
             pool = [_random_state(rng, lakes, n_agents, height, width, trail_length) for _ in range(POOL)]
-            batches = (codec.encode_step_batch(batch) for batch in _stream(pool, rng, n_agents))
+            stream = _stream(pool, rng, n_agents)
             if encoded:  # raw: the same bytes, built before the clock starts
-                batches = itertools.cycle([next(batches) for _ in range(2 * EPISODE_STEPS)])
+                batches = itertools.cycle([codec.encode_step_batch(next(stream)) for _ in range(2 * EPISODE_STEPS)])
+            else:  # the worker's batches are built before the clock too: only encoding is timed
+                batches = map(codec.encode_step_batch, list(itertools.islice(stream, int(seconds * MAX_RATE))))
             publisher = transport.publisher(Keys(run).transitions(0))
             if not publisher.wait_matching(WAIT_S):
                 raise SystemExit(f"no subscriber matched {run}")
             sent, start = 0, time.perf_counter()
-            while time.perf_counter() - start < seconds:
-                publisher.put(next(batches))
+            for payload in batches:
+                publisher.put(payload)
                 sent += 1
+                if time.perf_counter() - start >= seconds:
+                    break
             conn.send_bytes(str(sent).encode())
         conn.poll(WAIT_S)

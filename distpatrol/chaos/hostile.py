@@ -25,6 +25,10 @@ KINDS = (
     "nan_reward", "inf_reward", "bad_version", "replayed_seq", "other_worker",
     "priorities_random", "priorities_nan", "priorities_negative", "priorities_wrong_dtype", "priorities_too_many",
 )
+#: What precedes the nested lists of a deep_nesting message: nothing, a map's "v" key, or its "v": 1 and "k" key.
+NESTING_AT = (b"", b"\x81\xa1v", b"\x82\xa1v\x01\xa1k")
+#: Added to the sequence numbers of every hostile StepBatch but the replayed ones.
+FRESH_SEQ = 2**40
 #: Valid messages between two chunks of hostile ones (each chunk is encoded before its clock starts).
 CHUNK = 500
 
@@ -134,6 +138,8 @@ class _Forger:
     def make(self, kind: str) -> tuple[str, bytes]:
         rng, codec, key = self.rng, self.codec, self.keys.transitions(0)
         batch = self.batches[int(rng.integers(len(self.batches)))]
+        if kind != "replayed_seq":  # sequence numbers not taken in yet: refused for what they are, not as replays
+            batch = dataclasses.replace(batch, seq=batch.seq + FRESH_SEQ)
         valid = codec.encode_step_batch(batch)
         if kind == "random_bytes":
             return key, rng.bytes(int(rng.integers(0, 4096)))
@@ -141,9 +147,9 @@ class _Forger:
             return key, valid[: int(rng.integers(0, len(valid)))]
         if kind == "oversized":
             return key, valid + bytes(self.limits.max_message_bytes)
-        if kind == "deep_nesting":  # half at the top, half inside the message's map
+        if kind == "deep_nesting":  # at the top, where the version belongs, or where the kind does
             depth = int(rng.integers(1100, 5000))  # past msgpack's nesting limit (1024)
-            return key, (b"\x81\xa1v" if rng.random() < 0.5 else b"") + b"\x91" * depth + b"\x00"
+            return key, NESTING_AT[int(rng.integers(len(NESTING_AT)))] + b"\x91" * depth + b"\x00"
         if kind == "huge_length":
             return key, b"\xc6\xff\xff\xff\xf0" + rng.bytes(64)  # a bin declaring ~4 GiB
         if kind == "wrong_dtype":  # rewards (the only float32 array) declared float64

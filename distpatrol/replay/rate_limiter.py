@@ -35,8 +35,15 @@ class RateLimiter:
         self.sampled = 0
 
     def _deviation(self, inserted: int, sampled: int) -> float:
-        """How far sampling runs behind the ratio (positive: samples are owed)."""
-        return (inserted - self.min_size) * self.samples_per_insert - sampled
+        """How far sampling runs behind the ratio (positive: samples are owed), rounded towards 0 by its float error.
+
+        The product's rounding must not push a deviation that is exactly the error buffer past it (with 2
+        error_buffer = batch + step r the two sides would then both wait).
+        """
+        owed = (inserted - self.min_size) * self.samples_per_insert
+        deviation = owed - sampled
+        slack = _ROUNDING * (abs(owed) + sampled)
+        return max(deviation - slack, 0.0) if deviation > 0 else min(deviation + slack, 0.0)
 
     def can_insert(self, n: int) -> bool:
         """Whether `n` more inserted transitions keep sampling within the error buffer."""
@@ -72,6 +79,10 @@ class RateLimiter:
     def sample(self, batch_size: int) -> None:
         """Record a sampled batch."""
         self.sampled += batch_size
+
+
+#: Relative float error allowed in a deviation (a few ulps of its terms).
+_ROUNDING = 1e-12
 
 
 def check_rate_limits(config: ReplayConfig, *, batch_size: int, inserts_per_step: int) -> None:

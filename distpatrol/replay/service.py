@@ -92,17 +92,17 @@ class ReplayService:
         """Decode a transitions message and insert it; returns the agent-transitions inserted (0 when dropped)."""
         if self.ingest_delay_s:
             time.sleep(self.ingest_delay_s)
+        worker = self.keys.transitions_worker(key)
+        header = self.codec.peek_step_ints(payload)  # refused on its header first: no arrays decoded for it
+        if header is not None and self._refused(worker, *header[:2]):
+            return 0
         try:
             batch = self.codec.decode_step_batch(payload)
         except DecodeError as error:
             self.drops.add(error.reason)
             return 0
-        if self.keys.transitions_worker(key) != batch.worker:
-            self.drops.add("worker")  # a batch must arrive on its own worker's key
-            return 0
         with self.lock:
-            if 0 < batch.seq < self.buffer.next_seq.get(batch.worker, 0):  # seq 0 again: a restarted worker
-                self.drops.add("duplicate")
+            if self._refused(worker, batch.worker, batch.seq):
                 return 0
             inserted = self.buffer.add(batch)
             self.messages += 1
@@ -110,6 +110,16 @@ class ReplayService:
         if self.gated:
             self.changed.set()
         return inserted
+
+    def _refused(self, key_worker: int | None, worker: int, seq: int) -> bool:
+        """Count and refuse a batch on another worker's key, or one whose sequence number was taken in already."""
+        if key_worker != worker:
+            self.drops.add("worker")  # a batch must arrive on its own worker's key
+            return True
+        if 0 < seq < self.buffer.next_seq.get(worker, 0):  # seq 0 again: a restarted worker
+            self.drops.add("duplicate")
+            return True
+        return False
 
     def serve_sample(self, payload: bytes) -> bytes:
         """Answer a sample request with a batch, or with "not yet"; a bad request gets "not yet" too."""

@@ -14,6 +14,100 @@ import numpy as np
 
 #: What cells_fault and step_batch_fault return: OK, or the first array (in this order) with a bad value.
 OK, POSITIONS, TRAIL, LAKES, ACTIONS, REWARDS = range(6)
+#: canonical_step_fault's further codes: a bool byte other than 0 and 1 in one of the four bool arrays.
+ACTIVE_BOOL, FIRST_BOOL, TERMINATED_BOOL, VALID_BOOL = range(6, 10)
+#: canonical_step_fault's further codes: not the layout's constant bytes, or a prefix of them (cut short).
+NOT_CANONICAL, TRUNCATED = 10, 11
+#: Rows of canonical_step_fault's `spans`: where each array's bytes sit in the message.
+SPAN_LAKES, SPAN_FIRST, SPAN_POSITIONS, SPAN_ACTIVE, SPAN_TRAIL, SPAN_ACTIONS, SPAN_REWARDS, SPAN_TERMINATED, SPAN_VALID = range(9)
+
+
+@numba.njit(cache=True, nogil=True)
+def canonical_step_fault(data, template, pieces, spans, height, width, max_lakes):  # pragma: no cover - compiled
+    """Check a StepBatch message in one canonical layout straight from its bytes; a code as the msgpack path meets it.
+
+    `pieces` rows are (offset in the message, start, stop in `template`) of the constant bytes; `spans`
+    rows (start, stop) of the arrays' bytes (SPAN_* order, little-endian). Returns NOT_CANONICAL where a
+    constant byte differs, TRUNCATED for a prefix of the constants shorter than the layout (never
+    reading past `data`), else the field-by-field order's first fault: the state's active bools; then
+    the cells, lakes and actions before first's bools; the rewards before terminated's and valid's.
+    """
+    n = len(data)
+    for p in range(pieces.shape[0]):
+        at, start, stop = pieces[p, 0], pieces[p, 1], pieces[p, 2]
+        for j in range(stop - start):
+            if at + j >= n:
+                return TRUNCATED
+            if data[at + j] != template[start + j]:
+                return NOT_CANONICAL
+    if spans[SPAN_VALID, 1] > n:
+        return TRUNCATED
+    if not _bools(data, spans[SPAN_ACTIVE]):
+        return ACTIVE_BOOL
+    fault = _cells_fault_at(data, spans[SPAN_POSITIONS], spans[SPAN_TRAIL], height, width)
+    if fault == OK and not _distinct_below_at(data, spans[SPAN_LAKES], max_lakes):
+        fault = LAKES
+    if fault == OK:
+        for i in range(spans[SPAN_ACTIONS, 0], spans[SPAN_ACTIONS, 1]):
+            if 7 < data[i] < 255:  # int8 -1..7: bytes 0..7 and 255
+                fault = ACTIONS
+                break
+    if not _bools(data, spans[SPAN_FIRST]):
+        return fault if fault != OK else FIRST_BOOL
+    if fault == OK:
+        for i in range(spans[SPAN_REWARDS, 0], spans[SPAN_REWARDS, 1], 4):  # float32: exponent bits all ones
+            if data[i + 3] & 0x7F == 0x7F and data[i + 2] & 0x80:
+                fault = REWARDS
+                break
+    if not _bools(data, spans[SPAN_TERMINATED]):
+        return fault if fault != OK else TERMINATED_BOOL
+    if not _bools(data, spans[SPAN_VALID]):
+        return fault if fault != OK else VALID_BOOL
+    return fault
+
+
+@numba.njit(cache=True, nogil=True)
+def _bools(data, span):  # pragma: no cover - compiled
+    """Whether every byte of data[span] is 0 or 1."""
+    for i in range(span[0], span[1]):
+        if data[i] > 1:
+            return False
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
+def _int16_at(data, i):  # pragma: no cover - compiled
+    """The little-endian int16 at byte i."""
+    value = np.int64(data[i]) | (np.int64(data[i + 1]) << 8)
+    return value - 65536 if value >= 32768 else value
+
+
+@numba.njit(cache=True, nogil=True)
+def _cells_fault_at(data, positions, trail, height, width):  # pragma: no cover - compiled
+    """cells_fault over the (row, col) int16 pairs in data[positions] and data[trail]."""
+    for i in range(positions[0], positions[1], 4):
+        row, col = _int16_at(data, i), _int16_at(data, i + 2)
+        if row < 0 or row >= height or col < 0 or col >= width:
+            return POSITIONS
+    for i in range(trail[0], trail[1], 4):
+        row, col = _int16_at(data, i), _int16_at(data, i + 2)
+        if (row < 0 or row >= height or col < 0 or col >= width) and (row != -1 or col != -1):
+            return TRAIL
+    return OK
+
+
+@numba.njit(cache=True, nogil=True)
+def _distinct_below_at(data, span, high):  # pragma: no cover - compiled
+    """distinct_below over the little-endian int64s in data[span]."""
+    seen = np.zeros(high, np.bool_)
+    for i in range(span[0], span[1], 8):
+        value = np.uint64(0)
+        for b in range(7, -1, -1):
+            value = (value << np.uint64(8)) | np.uint64(data[i + b])
+        if value >= np.uint64(high) or seen[value]:  # a negative int64 is a uint64 >= 2**63
+            return False
+        seen[value] = True
+    return True
 
 
 @numba.njit(cache=True, nogil=True)
@@ -68,16 +162,6 @@ def within(values, low, high):  # pragma: no cover - compiled
     for i in range(flat.size):
         if flat[i] < low or flat[i] > high:
             return False
-    return True
-
-
-@numba.njit(cache=True, nogil=True)
-def spans_within(values, spans, low, high):  # pragma: no cover - compiled
-    """Whether low <= values[i] <= high for every i in the [start, stop) rows of `spans` ((S, 2) int64)."""
-    for s in range(spans.shape[0]):
-        for i in range(spans[s, 0], spans[s, 1]):
-            if values[i] < low or values[i] > high:
-                return False
     return True
 
 

@@ -193,7 +193,7 @@ class Codec:
         them where there is none yet (seconds); later calls cost microseconds. It decodes one message
         of each kind with arrays (of one row, on a 1 x 1 map), and a StepBatch whose last array has
         the wrong shape (its values are then checked one array at a time), so every check is called
-        as the decoders call it.
+        as the decoders call it; and the StepBatch through msgpack, as a message in another key order.
         """
         codec = Codec(Limits(n_agents=1, height=1, width=1, trail_length=1))
         zeros = np.zeros(1, np.int64)
@@ -211,6 +211,7 @@ class Codec:
             agent=zeros, action=zeros, reward=floats, discount=floats, version=zeros,
         )
         codec.decode_step_batch(codec.encode_step_batch(batch))
+        codec._unpack_step_batch(codec.encode_step_batch(batch))  # as a message in another key order is read
         try:
             codec.decode_step_batch(codec.encode_step_batch(dataclasses.replace(batch, valid=np.ones((1, 2), bool))))
         except DecodeError:
@@ -258,6 +259,17 @@ class Codec:
                     return batch
         return self._unpack_step_batch(data)
 
+    def peek_step_ints(self, data: bytes) -> tuple[int, int, int] | None:
+        """(worker, seq, version) of a StepBatch in the canonical layout, read without decoding it; None for any other.
+
+        For refusing a message on its header (another worker's, a replayed sequence) before paying for its arrays.
+        """
+        if type(data) is bytes and len(data) <= self.limits.max_message_bytes:
+            rows = _peek_rows(data)
+            if rows is not None and 1 <= rows <= self.limits.max_lakes:
+                return _read_ints(data, self._step_layout(rows).end)
+        return None
+
     def _unpack_step_batch(self, data: bytes) -> StepBatch:
         """`decode_step_batch` through msgpack, for a message in any key order (and every refused one)."""
         lim = self.limits
@@ -284,31 +296,28 @@ class Codec:
         # Positional (quicker): the round-trip tests pin StepBatch's field order.
         return StepBatch(worker, seq, version, lakes, first, state, actions, rewards, terminated, valid)
 
-    def _refuse_step_values(self, state: StepState, lakes, first, actions, rewards, terminated, valid) -> None:
-        """Raise for the value fault of a well-formed StepBatch, as `_unpack_step_batch` meets it.
-
-        That path checks bool bytes as it takes each array (the state's active first, then first,
-        then terminated and valid) and, at a fault, the values taken so far before it; then the
-        values all together.
-        """
-        if not _bool_bytes(state.active):
-            raise DecodeError("value", "state.active: bool bytes other than 0 and 1")
-        for name, flags, rewards_taken in (("first", first, None), ("terminated", terminated, rewards), ("valid", valid, rewards)):
-            if not _bool_bytes(flags):
-                self._check_step_values(state, lakes, actions, rewards_taken)
-                raise DecodeError("value", f"{name}: bool bytes other than 0 and 1")
-        self._check_step_values(state, lakes, actions, rewards)
-
     def _check_step_values(self, state: StepState, lakes, actions, rewards) -> None:
         """Check, in field order, the values of a StepBatch's cells and of its arrays decoded so far (not None)."""
-        max_lakes = self.limits.max_lakes
         self._check_cells(state, "state")
-        if lakes is not None and not checks.distinct_below(lakes, max_lakes):
-            raise DecodeError("value", f"lakes: expected distinct indices in [0, {max_lakes})")
+        if lakes is not None and not checks.distinct_below(lakes, self.limits.max_lakes):
+            raise self._step_fault(checks.LAKES)
         if actions is not None and not checks.within(actions, -1, 7):
-            raise DecodeError("value", "actions: expected values in [-1, 7]")
+            raise self._step_fault(checks.ACTIONS)
         if rewards is not None:
             _finite(rewards, "rewards")
+
+    def _step_fault(self, fault: int) -> DecodeError:
+        """The DecodeError of a StepBatch value fault (a `checks` code), worded as the field-by-field checks word it."""
+        lim = self.limits
+        if fault in (checks.POSITIONS, checks.TRAIL):
+            return _cells_error("state", fault, lim.height, lim.width)
+        if fault == checks.LAKES:
+            return DecodeError("value", f"lakes: expected distinct indices in [0, {lim.max_lakes})")
+        if fault == checks.ACTIONS:
+            return DecodeError("value", "actions: expected values in [-1, 7]")
+        if fault == checks.REWARDS:
+            return _non_finite("rewards")
+        return _bad_bools(_BOOL_FIELDS[fault])
 
     # ------------------------------------------------------------------ sample requests and samples
     def encode_sample_request(self, batch_size: int, beta: float, request_id: int) -> bytes:
@@ -482,8 +491,7 @@ class Codec:
         height, width = self.limits.height, self.limits.width
         fault = checks.cells_fault(state.positions, state.trail, height, width)
         if fault != checks.OK:
-            field_name = "positions" if fault == checks.POSITIONS else "trail"
-            raise DecodeError("value", f"{name}.{field_name}: cells off the {height}x{width} map")
+            raise _cells_error(name, fault, height, width)
 
     def _step_layout(self, rows: int) -> _StepLayout:
         """The canonical layout of StepBatches of `rows` lakes (cached like `_rows_of`)."""
@@ -558,7 +566,7 @@ class _StepLayout:
     the same map (a test pins that), so the generic decoder accepts them too.
     """
 
-    __slots__ = ("fields", "consts", "end", "bool_spans", "record", "arrays", "multibyte")
+    __slots__ = ("fields", "consts", "end", "template", "const_table", "spans", "record", "arrays", "multibyte")
 
     def __init__(self, *fields: _Field):
         self.fields = fields
@@ -578,9 +586,13 @@ class _StepLayout:
             piece = bytearray()
         self.end = at
         """Where worker, seq and version start."""
-        self.bool_spans = np.array(
-            [(hole, hole + f.nbytes) for f, hole in zip(fields, holes) if f.boolean], dtype=np.int64
-        )
+        self.template = np.frombuffer(b"".join(const for const, _ in self.consts), dtype=_U8)
+        starts = np.cumsum([0] + [len(const) for const, _ in self.consts])
+        self.const_table = np.array([(at, start, stop) for (_, at), start, stop in zip(self.consts, starts, starts[1:])])
+        """(offset in the message, start, stop in `template`) of each constant piece, for the compiled check."""
+        span = {f.name: (hole, hole + f.nbytes) for f, hole in zip(fields, holes)}
+        self.spans = np.array([span[name] for name in _SPANS], dtype=np.int64)
+        """Where the checked arrays' bytes sit, in the rows checks.canonical_step_fault expects."""
         names = [f"f{i}" for i in range(len(fields))]
         self.record = np.dtype({
             "names": names, "formats": [(f.dtype, f.shape) for f in fields], "offsets": holes, "itemsize": at,
@@ -606,14 +618,20 @@ class _StepLayout:
         Raises:
             DecodeError: a value fault, with the reason and detail the msgpack path would give.
         """
-        if len(data) <= self.end:
+        lim = codec.limits
+        fault = checks.canonical_step_fault(
+            _ndarray((len(data),), _U8, data), self.template, self.const_table, self.spans, lim.height, lim.width,
+            lim.max_lakes,
+        )
+        if fault == checks.NOT_CANONICAL:
             return None
-        for const, at in self.consts:
-            if not data.startswith(const, at):
-                return None
+        if fault == checks.TRUNCATED:  # a prefix of this layout: msgpack would find it incomplete
+            raise DecodeError("malformed", f"cut short: {len(data)} bytes, a StepBatch of this layout has {self.end}+")
         ints = _read_ints(data, self.end)
-        if ints is None:
+        if ints is None:  # the ints are checked first on the msgpack path
             return None
+        if fault != checks.OK:
+            raise codec._step_fault(fault)
         arrays = list(self.arrays(_ndarray((), self.record, data)))
         for i in self.multibyte:
             if not arrays[i].flags.aligned:  # as compiled code expects: no second signature for unaligned views
@@ -621,11 +639,6 @@ class _StepLayout:
                 arrays[i].flags.writeable = False
         lakes, first, idleness, estimate, positions, active, trail, actions, rewards, terminated, valid = arrays
         state = StepState(idleness, estimate, positions, active, trail)
-        lim = codec.limits
-        if not checks.spans_within(_ndarray((len(data),), _U8, data), self.bool_spans, 0, 1) or checks.step_batch_fault(
-            positions, trail, lim.height, lim.width, lakes, lim.max_lakes, actions, rewards
-        ) != checks.OK:
-            codec._refuse_step_values(state, lakes, first, actions, rewards, terminated, valid)
         return StepBatch(*ints, lakes, first, state, actions, rewards, terminated, valid)
 
 
@@ -647,9 +660,27 @@ def _bin_header(nbytes: int) -> bytes:
     return msgpack.packb(bytes(nbytes))[:-nbytes] if nbytes else _EMPTY_BIN
 
 
-def _bool_bytes(flags: np.ndarray) -> bool:
-    """Whether every byte of a bool array is 0 or 1."""
-    return checks.within(flags.view(_U8), 0, 1)
+#: The layout fields whose bytes checks.canonical_step_fault reads, in its SPAN_* order.
+_SPANS = ("lakes", "first", "state.positions", "state.active", "state.trail", "actions", "rewards", "terminated", "valid")
+#: The bool arrays named by checks' *_BOOL codes.
+_BOOL_FIELDS = {
+    checks.ACTIVE_BOOL: "state.active", checks.FIRST_BOOL: "first", checks.TERMINATED_BOOL: "terminated",
+    checks.VALID_BOOL: "valid",
+}
+
+
+def _cells_error(name: str, fault: int, height: int, width: int) -> DecodeError:
+    """The DecodeError of a checks.cells_fault code for state `name`."""
+    field_name = "positions" if fault == checks.POSITIONS else "trail"
+    return DecodeError("value", f"{name}.{field_name}: cells off the {height}x{width} map")
+
+
+def _bad_bools(name: str) -> DecodeError:
+    return DecodeError("value", f"{name}: bool bytes other than 0 and 1")
+
+
+def _non_finite(name: str) -> DecodeError:
+    return DecodeError("non_finite", f"{name}: NaN or infinite values")
 
 
 def _peek_rows(data: bytes) -> int | None:
@@ -776,11 +807,12 @@ def _unpack(data: bytes, kind: str, keys: frozenset, max_bytes: int) -> dict:
         raise DecodeError("oversized", f"{len(data)} bytes > {max_bytes}")
     if not data or not (0x80 <= data[0] <= 0x8F or data[0] in (0xDE, 0xDF)):  # not a map: refused unparsed
         raise DecodeError("malformed", f"expected a map, got first byte {data[:1].hex() or 'none'}")
+    if len(data) > 3 and data.startswith(_VERSION_KEY, 1) and _NOT_THE_VERSION[data[3]]:
+        # "v" first, as we write it, and what follows cannot be the version: refused unparsed (a deep nesting
+        # there would cost the whole parse)
+        raise DecodeError("version", f"schema version: first byte 0x{data[3]:02x}, expected {SCHEMA_VERSION}")
     try:
-        msg = msgpack.unpackb(
-            data, raw=False, strict_map_key=True, max_bin_len=max_bytes, max_str_len=64, max_array_len=8,
-            max_map_len=16, max_ext_len=0,
-        )
+        msg = msgpack.unpackb(data, max_bin_len=max_bytes, **_UNPACK_OPTIONS)
     except (ValueError, TypeError, msgpack.UnpackException) as exc:
         raise DecodeError("malformed", f"{type(exc).__name__}: {exc}") from exc
     if not isinstance(msg, dict):
@@ -792,6 +824,14 @@ def _unpack(data: bytes, kind: str, keys: frozenset, max_bytes: int) -> dict:
         raise DecodeError("kind", f"message kind {msg.get('k')!r}, expected {kind!r}")
     _keys(msg, keys, kind)
     return msg
+
+
+#: How every message is unpacked (with a max_bin_len of its size limit).
+_UNPACK_OPTIONS = dict(raw=False, strict_map_key=True, max_str_len=64, max_array_len=8, max_map_len=16, max_ext_len=0)
+#: The key that our messages start with, packed.
+_VERSION_KEY = msgpack.packb("v")
+#: By first byte: whether a msgpack object starting with it cannot be SCHEMA_VERSION (its fixint, or an int tag).
+_NOT_THE_VERSION = tuple(b != SCHEMA_VERSION and not 0xCC <= b <= 0xD3 for b in range(256))
 
 
 def _keys(value, keys: frozenset, name: str) -> None:
@@ -833,13 +873,13 @@ def _array(value, name: str, dtype: np.dtype, shape: tuple, max_rows: int = 0) -
     if len(data) != math.prod(shape) * dtype.itemsize:
         raise DecodeError("shape", f"{name}: {len(data)} bytes for shape {list(shape)} of {dtype.str}")
     if dtype == _BOOL and data.translate(None, b"\x00\x01"):
-        raise DecodeError("value", f"{name}: bool bytes other than 0 and 1")
+        raise _bad_bools(name)
     return np.frombuffer(data, dtype=dtype).reshape(shape)
 
 
 def _finite(array: np.ndarray, name: str) -> np.ndarray:
     if not checks.all_finite(array):
-        raise DecodeError("non_finite", f"{name}: NaN or infinite values")
+        raise _non_finite(name)
     return array
 
 

@@ -72,6 +72,24 @@ def test_a_replayed_message_counts_as_a_duplicate(cfg, bus):
     assert service.buffer.gaps == 0
 
 
+def test_a_replayed_or_misrouted_message_is_refused_on_its_header_without_decoding_its_arrays(cfg, bus, monkeypatch):
+    service, _, (actor,) = _roles(cfg, bus)
+    sent = []
+    keys = make_keys(cfg)
+    LoopbackTransport(bus).subscribe(keys.transitions(0), lambda key, payload: sent.append(payload))
+    actor.start()
+    actor.step()
+    actor.step()
+    decoded = []
+    decode = service.codec.decode_step_batch
+    monkeypatch.setattr(service.codec, "decode_step_batch", lambda data: decoded.append(data) or decode(data))
+    LoopbackTransport(bus).publisher(keys.transitions(0)).put(sent[1])  # replayed
+    LoopbackTransport(bus).publisher(keys.transitions(1)).put(sent[1])  # worker 0's batch on worker 1's key
+    assert service.stats()["dropped"] == {"duplicate": 1, "worker": 1} and decoded == []
+    actor.step()
+    assert len(decoded) == 1 and service.stats()["messages"] == actor.messages_sent
+
+
 def test_learner_trains_on_served_samples_and_workers_take_only_newer_weights(cfg, bus):
     service, learner, (actor,) = _roles(cfg, bus)
     learner.publish_weights()

@@ -521,7 +521,11 @@ def test_threads_encode_and_decode_at_once():
 
 
 def _kernels() -> dict:
-    return {name: value for name, value in vars(checks).items() if isinstance(value, numba.core.dispatcher.Dispatcher)}
+    """The checks the decoders call (the private ones are compiled into them)."""
+    return {
+        name: value for name, value in vars(checks).items()
+        if isinstance(value, numba.core.dispatcher.Dispatcher) and not name.startswith("_")
+    }
 
 
 def test_warm_up_compiles_every_check_the_decoders_call():
@@ -546,7 +550,7 @@ def test_compiled_checks_load_from_the_cache_in_a_fresh_process():
         "from distpatrol.transport import checks\n"
         "from distpatrol.transport.codec import Codec, Limits\n"
         "Codec(Limits(n_agents=2, height=3, width=4, trail_length=2)).warm_up()\n"
-        "kernels = [v for v in vars(checks).values() if isinstance(v, numba.core.dispatcher.Dispatcher)]\n"
+        "kernels = [v for k, v in vars(checks).items() if isinstance(v, numba.core.dispatcher.Dispatcher) and k[0] != '_']\n"
         "print(json.dumps([[sum(k.stats.cache_hits.values()), sum(k.stats.cache_misses.values())] for k in kernels]))\n"
     )
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True)
@@ -675,6 +679,17 @@ def test_bad_values_inside_the_data_are_refused_with_the_msgpack_paths_reason(fi
     data[CODEC._step_layout(5).record.fields[f"f{field}"][1] + byte] = value
     assert reason(CODEC.decode_step_batch, bytes(data)) == "value"
     _same_outcome(bytes(data))
+
+
+def test_a_step_batch_cut_short_is_refused_in_place_as_malformed():
+    data = CODEC.encode_step_batch(random_batch())
+    layout = CODEC._step_layout(5)
+    for cut in (codec_module._ROWS_AT + 3, layout.end // 2, layout.end - 1):
+        assert reason(lambda d: layout.read(d, CODEC), data[:cut]) == "malformed"  # refused without msgpack
+        _same_outcome(data[:cut])
+    spliced = bytearray(data[: layout.end // 2])
+    spliced[20] ^= 0xFF  # a constant byte changed as well: not this layout, left to msgpack
+    assert layout.read(bytes(spliced), CODEC) is None
 
 
 def test_value_faults_are_refused_in_place_as_the_msgpack_path_refuses_them():
