@@ -47,6 +47,16 @@ def write_sealed(folder: Path, fill: Callable[[Path], None]) -> Path:
     return folder
 
 
+def remove_sealed(folder: Path) -> None:
+    """Delete a sealed folder: renamed to a hidden partial first, so a process killed mid-way leaves it whole or hidden."""
+    folder = Path(folder)
+    gone = folder.with_name(f"{PARTIAL}{folder.name}-{os.getpid()}-gone")
+    shutil.rmtree(gone, ignore_errors=True)
+    folder.rename(gone)
+    fsync(folder.parent)
+    shutil.rmtree(gone)
+
+
 def verify_sealed(folder: Path, required: Iterable[str] = ()) -> None:
     """Raise SealError unless `folder` has a manifest listing `required`, and every listed file with its size and sha256."""
     folder = Path(folder)

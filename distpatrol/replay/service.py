@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import shutil
 import threading
 import time
 from pathlib import Path
@@ -12,6 +11,7 @@ import numpy as np
 
 from distpatrol.replay.buffer import ReplayBuffer
 from distpatrol.replay.snapshot import capture, read_snapshot, restore, write_snapshot
+from distpatrol.sealed import remove_sealed
 from distpatrol.transport.codec import Codec, DecodeError, DropCounts
 from distpatrol.transport.keys import Keys
 
@@ -163,7 +163,7 @@ class ReplayService:
         siblings = [p for p in folder.parent.iterdir() if p.is_dir() and not p.name.startswith(".")]
         for old in sorted(siblings, key=lambda p: p.stat().st_mtime)[:-keep]:
             if old != folder:
-                shutil.rmtree(old, ignore_errors=True)
+                remove_sealed(old)  # a deletion cut short must not leave a half folder that looks newest
         return {"bytes": snapshot.nbytes, "held_s": held, "seconds": time.perf_counter() - began}
 
     def restore(self, folder: str) -> dict:

@@ -3,11 +3,17 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
 
 from distpatrol.config.schema import ReplayConfig
+from distpatrol.launch.roles import newest_replay_snapshots
 from distpatrol.replay import ReplayBuffer
 from distpatrol.replay.snapshot import META_FILE, SnapshotError, capture, read_snapshot, restore, write_snapshot
 from distpatrol.testing.replay_batches import StateShape, buffer_contents, random_step_batch
@@ -95,3 +101,44 @@ def test_damaged_snapshots_are_refused_naming_the_file(tmp_path, damage, message
     damage(folder)
     with pytest.raises(SnapshotError, match=message):
         read_snapshot(folder)
+
+
+#: The child of the kill test: a replay service that snapshots a filled buffer over and over, as a run does.
+_SNAPSHOTTING = """
+import sys
+from pathlib import Path
+import numpy as np
+from distpatrol.config.schema import ReplayConfig
+from distpatrol.replay import ReplayBuffer
+from distpatrol.replay.service import ReplayService
+from distpatrol.testing.replay_batches import StateShape, random_step_batch
+from distpatrol.transport.codec import Codec, Limits
+from distpatrol.transport.keys import Keys
+shape, rng = StateShape(n_agents=3, height=40, width=40, trail_length=2), np.random.default_rng(0)
+rb = ReplayBuffer(ReplayConfig(capacity=20000, min_size=8), n_agents=3, height=40, width=40, trail_length=2, gamma=0.9)
+for seq in range(800):
+    rb.add(random_step_batch(rng, shape, 0, seq, np.arange(8)))
+service = ReplayService(rb, Codec(Limits(n_agents=3, height=40, width=40, trail_length=2)), Keys("kill"))
+replay = Path(sys.argv[1])
+for n in range(1, 100000):
+    service.snapshot(str(replay / f"episode_{n:06d}"), keep=2)
+    service.snapshot(str(replay / "periodic"), keep=2)  # replaced in place
+    print(n, flush=True)
+"""
+
+
+def test_kill_9_while_snapshotting_leaves_only_complete_snapshots_and_the_newest_restores(tmp_path):
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        child = subprocess.Popen([sys.executable, "-c", _SNAPSHOTTING, str(tmp_path / "replay")], stdout=subprocess.PIPE, text=True)
+        assert child.stdout.readline()  # a snapshot of each kind written
+        time.sleep(float(rng.uniform(0.0, 0.4)))
+        os.kill(child.pid, signal.SIGKILL)
+        child.wait()
+        found = newest_replay_snapshots(tmp_path)
+        assert found
+        for folder in found:  # every folder in sight is whole: none half written, none half deleted
+            read_snapshot(folder)
+        fresh = ReplayBuffer(ReplayConfig(capacity=20000, min_size=8), n_agents=3, height=40, width=40, trail_length=2, gamma=0.9)
+        restore(fresh, read_snapshot(found[0]))
+        assert len(fresh) > 0
