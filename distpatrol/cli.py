@@ -449,7 +449,7 @@ def _cmd_chaos_soak(args: argparse.Namespace) -> int:
             print(f"{role}: RSS {v['rss_mib_when_full']} -> {v['rss_mib_at_end']} MiB ({v['rss_growth']:+.1%}), "
                   f"threads {v['threads']}, open files {v['fds']}, series {v['max_series']}")
     print(json.dumps(result))
-    return 0 if result["rss_flat"] and result["threads_and_fds_constant"] and result["series_bounded"] else 1
+    return 0 if result["rss_flat"] and result["threads_and_fds_not_growing"] and result["series_bounded"] else 1
 
 
 def _cmd_models_compare(args: argparse.Namespace) -> int:

@@ -66,7 +66,7 @@ class _Soak:
 
 def chaos_soak(cfg: ExperimentConfig, out: Path, *, minutes: float = 30.0, every_s: float = 30.0, log: TextIO = sys.stderr) -> dict:
     """Run `cfg` for `minutes` and judge each process: RSS flat within 5 % once the buffer is full, threads and open
-    files constant, metric series under 5,000. Writes soak.json (every row) into `out`."""
+    files constant (and, looser, not growing), metric series under 5,000. Writes soak.json (every row) into `out`."""
     watch = _Soak(out, every_s)
     began = time.monotonic()
     train_distributed(cfg, out, log=log, seconds=minutes * 60.0, on_status=watch)
@@ -77,20 +77,31 @@ def chaos_soak(cfg: ExperimentConfig, out: Path, *, minutes: float = 30.0, every
         if len(after) < 2:
             break
         rss = [r[role]["rss"] for r in after]
-        threads = {r[role]["threads"] for r in after}
-        fds = {r[role]["fds"] for r in after}
+        threads, fds = ([r[role][kind] for r in after] for kind in ("threads", "fds"))
         series = [r[role]["series"] for r in watch.rows if r[role]["series"] is not None]
         verdict[role] = {
             "rss_mib_when_full": round(rss[0] / 2**20, 1), "rss_mib_at_end": round(rss[-1] / 2**20, 1),
-            "rss_growth": round(max(rss) / rss[0] - 1.0, 4), "threads": sorted(threads), "fds": sorted(fds),
-            "max_series": max(series, default=None),
+            "rss_growth": round(max(rss) / rss[0] - 1.0, 4), "threads": sorted(set(threads)), "fds": sorted(set(fds)),
+            "threads_growth": _growth(threads), "fds_growth": _growth(fds), "max_series": max(series, default=None),
         }
     (out / "soak.json").write_text(json.dumps({"rows": watch.rows, "roles": verdict}, indent=1))
     flat = bool(verdict) and all(v["rss_growth"] <= RSS_GROWTH_LIMIT for v in verdict.values())
     steady = bool(verdict) and all(len(v["threads"]) == 1 and len(v["fds"]) == 1 for v in verdict.values())
+    no_growth = bool(verdict) and all(v["threads_growth"] <= 0 and v["fds_growth"] <= 0 for v in verdict.values())
     bounded = bool(verdict) and all(v["max_series"] is None or v["max_series"] < SERIES_LIMIT for v in verdict.values())
     return {
         "bench": "chaos_soak", "minutes": minutes, "wall_s": round(time.monotonic() - began, 1),
         "replay_full_at_s": round(watch.full_s, 1) if watch.full_s is not None else None, "polls_after_full": len(after),
-        "rss_flat": flat, "threads_and_fds_constant": steady, "series_bounded": bounded, "roles": verdict,
+        "rss_flat": flat, "threads_and_fds_constant": steady, "threads_and_fds_not_growing": no_growth,
+        "series_bounded": bounded, "roles": verdict,
     }
+
+
+def _growth(counts: list[int]) -> int:
+    """How far the last third of the polls' counts rose above the first third's highest (<= 0: no growth).
+
+    A thread or file that comes and goes (a snapshot's writer, a scrape) makes a count differ by one
+    from poll to poll; a leak makes the later highs rise.
+    """
+    third = max(len(counts) // 3, 1)
+    return max(counts[-third:]) - max(counts[:third])

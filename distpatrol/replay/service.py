@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from distpatrol.replay.buffer import ReplayBuffer
-from distpatrol.replay.snapshot import capture, read_snapshot, restore, write_snapshot
+from distpatrol.replay.snapshot import capture, read_snapshot, release_freed_memory, restore, write_snapshot
 from distpatrol.sealed import remove_sealed
 from distpatrol.transport.codec import Codec, DecodeError, DropCounts
 from distpatrol.transport.keys import Keys
@@ -160,11 +160,14 @@ class ReplayService:
             snapshot = capture(self.buffer)
         held = time.perf_counter() - began
         folder = write_snapshot(snapshot, Path(folder))
+        nbytes = snapshot.nbytes
+        del snapshot
+        release_freed_memory()
         siblings = [p for p in folder.parent.iterdir() if p.is_dir() and not p.name.startswith(".")]
         for old in sorted(siblings, key=lambda p: p.stat().st_mtime)[:-keep]:
             if old != folder:
                 remove_sealed(old)  # a deletion cut short must not leave a half folder that looks newest
-        return {"bytes": snapshot.nbytes, "held_s": held, "seconds": time.perf_counter() - began}
+        return {"bytes": nbytes, "held_s": held, "seconds": time.perf_counter() - began}
 
     def restore(self, folder: str) -> dict:
         """Load a snapshot written by `snapshot` into the (fresh) buffer; returns its stats (SnapshotError if unusable)."""

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import json
 import operator
 from dataclasses import dataclass
@@ -150,3 +152,26 @@ def _array(arrays: dict, path: str) -> np.ndarray:
     if path not in arrays:
         raise SnapshotError(f"replay snapshot: {path}.npy is missing")
     return arrays[path]
+
+
+def release_freed_memory() -> None:
+    """Hand the heap freed since (a snapshot's copies) back to the OS, where the C library can (glibc's malloc_trim).
+
+    Copies made on another thread land in that thread's malloc arena, which keeps them after they are
+    freed: measured in a 30-minute run, each replay snapshot left the replay service 6-14 MiB bigger.
+    """
+    if _LIBC is not None:
+        _LIBC.malloc_trim(0)
+
+
+def _glibc():
+    """The C library if it has malloc_trim (glibc), else None."""
+    name = ctypes.util.find_library("c")
+    try:
+        libc = ctypes.CDLL(name) if name else None
+    except OSError:
+        return None
+    return libc if libc is not None and hasattr(libc, "malloc_trim") else None
+
+
+_LIBC = _glibc()
