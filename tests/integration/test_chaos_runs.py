@@ -20,6 +20,7 @@ def smoke(*overrides: str) -> ExperimentConfig:
     return load_config(ExperimentConfig, "configs/smoke.yaml", ["backend=ray", "train.episodes=100000", *overrides])
 
 
+@pytest.mark.long  # over a minute: after the default run (make test-long)
 def test_a_slowed_replay_service_holds_the_workers_back_drops_nothing_and_recovers(tmp_path):
     result = chaos_slow_consumer(smoke(), tmp_path, warm_up_s=6.0, throttle_s=6.0, after_s=12.0, delay_s=0.1)
     rates = result["ingest_per_s"]

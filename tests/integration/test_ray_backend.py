@@ -173,6 +173,7 @@ def test_a_killed_worker_is_restarted_and_its_stream_goes_on(embedded_ray, tmp_p
     assert len(record.episodes) >= cfg.train.episodes
 
 
+@pytest.mark.long  # 2.5 minutes: after the default run (make test-long)
 def test_chaos_worker_kill_short(embedded_ray, tmp_path):
     from distpatrol.chaos.worker_kill import chaos_worker_kill
 
