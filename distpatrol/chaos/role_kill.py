@@ -22,6 +22,8 @@ RESUME_BUDGET_S = 10.0
 LEARNER_BUDGET_S = 120.0
 #: Workers must act on the restarted learner's weights this soon after it answers.
 WEIGHTS_BUDGET_S = 30.0
+#: Seconds before the kill over which the workers' env steps per second are measured.
+RATE_WINDOW_S = 30.0
 
 
 @dataclasses.dataclass
@@ -39,6 +41,9 @@ class _Kill:
     resumed_s: float | None = None
     weights_s: float | None = None
     env_steps_while_down: int = 0
+    env_steps_per_s: dict = dataclasses.field(default_factory=dict)
+    polls: list = dataclasses.field(default_factory=list)
+    """(elapsed, env steps) of the polls before the kill."""
     snapshot: dict = dataclasses.field(default_factory=dict)
 
     def __call__(self, stats: dict, elapsed: float) -> None:
@@ -46,7 +51,9 @@ class _Kill:
         self.snapshot = {k: v for k, v in stats["driver"].items() if k.startswith("replay_snapshot")} or self.snapshot
         env_steps = sum(w["env_steps"] for w in workers)
         if self.killed_pid is None:
+            self.polls.append((elapsed, env_steps))
             if elapsed >= self.kill_at_s:
+                self.env_steps_per_s["before_kill"] = _rate(self.polls, RATE_WINDOW_S)
                 self.killed_pid, self.killed_s = victim["pid"], elapsed
                 self.before = {"updates": learner["updates"], "size": stats["replay"]["size"], "env_steps": env_steps,
                                "version": learner["version"]}
@@ -60,6 +67,7 @@ class _Kill:
                 self.back_s = since
                 self.back = {"updates": learner["updates"], "size": stats["replay"]["size"], "version": learner["version"]}
                 self.env_steps_while_down = env_steps - self.before["env_steps"]
+                self.env_steps_per_s["while_down"] = round(self.env_steps_while_down / max(since, 1e-9), 1)
             return
         if self.resumed_s is None and learner["updates"] > self.back["updates"]:
             self.resumed_s = since - self.back_s
@@ -96,7 +104,7 @@ def chaos_role_kill(
         "workers_on_new_weights_s": _round(hook.weights_s),
         "learner_updates": {"before_kill": hook.before.get("updates"), "after_restart": hook.back.get("updates"),
                             "at_end": settled["learner"]["updates"]},
-        "env_steps_while_down": hook.env_steps_while_down,
+        "env_steps_while_down": hook.env_steps_while_down, "env_steps_per_s": hook.env_steps_per_s,
         "messages_sent": sent, "messages_lost": replay["gaps"] - replay["restored_gaps"],
         "accounted_exactly": accounted(replay) == sent, "duplicates": replay["dropped"].get("duplicate", 0),
     }
@@ -111,6 +119,13 @@ def chaos_role_kill(
         result["within_budgets"] = None not in (hook.back_s, hook.resumed_s, hook.weights_s) \
             and hook.back_s + hook.resumed_s <= LEARNER_BUDGET_S and hook.weights_s <= WEIGHTS_BUDGET_S
     return result
+
+
+def _rate(polls: list, window_s: float) -> float | None:
+    """Env steps per second over the last `window_s` of (elapsed, env steps) polls (None: under two polls)."""
+    end_s, end = polls[-1]
+    start_s, start = next(((t, n) for t, n in polls if t >= end_s - window_s), polls[0])
+    return round((end - start) / (end_s - start_s), 1) if end_s > start_s else None
 
 
 def _round(value: float | None) -> float | None:

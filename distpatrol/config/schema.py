@@ -137,6 +137,10 @@ class ReplayConfig:
     """Optional target of sampled / inserted transitions (Reverb's SampleToInsertRatio); null = no limit."""
     error_buffer: float = param(100_000.0, gt=0.0)
     """Allowed deviation from samples_per_insert, in transitions, before inserts or samples wait."""
+    learner_timeout_s: float | None = param(5.0, gt=0.0)
+    """With samples_per_insert: seconds without a sample request, once the learner has sampled, after which the
+    learner counts as gone (killed, restarting) and the workers keep acting: inserts go on without the ratio, and
+    the ones made until it samples again are left out of it; null = the workers wait for the learner."""
     n_step: int = param(1, ge=1, le=32)
     """Transitions carry the discounted n-step return (1 = the paper)."""
 

@@ -51,6 +51,8 @@ METRICS: dict[str, Metric] = {
     "evicted": Metric("replay_evicted", "counter", "Transitions overwritten or orphaned while live."),
     "samples_served": Metric("replay_samples_served", "counter", "Sample batches served to the learner."),
     "credits_published": Metric("replay_credits_published", "counter", "Insert-credit messages published to the workers."),
+    "excused": Metric("replay_excused_inserts", "counter", "Agent-transitions inserted while the learner was gone, left out of samples_per_insert."),
+    "learner_absences": Metric("replay_learner_absences", "counter", "Times the learner asked for no sample for replay.learner_timeout_s."),
     "not_ready": Metric("replay_sample_not_ready", "counter", "Sample requests answered with not yet."),
     "updates": Metric("learner_updates", "counter", "Q-network updates."),
     "weights_published": Metric("weights_published", "counter", "Weight versions published by the learner."),

@@ -15,6 +15,10 @@ class RateLimiter:
     SampleToInsertRatio). Inserts are always allowed until min_size is reached. Nothing blocks: the
     caller asks `can_insert` / `can_sample` and acts or waits.
 
+    While `excusing` (the replay service sets it when the learner has gone quiet), inserts are
+    always allowed and the ones made are `excused`: left out of the ratio, so that when sampling
+    comes back neither side has to make up for the time the learner was away.
+
     Examples:
         >>> limiter = RateLimiter(min_size=4, samples_per_insert=2.0, error_buffer=4.0)
         >>> limiter.insert(4)
@@ -33,6 +37,9 @@ class RateLimiter:
         self.error_buffer = error_buffer
         self.inserted = 0
         self.sampled = 0
+        self.excused = 0
+        """Transitions inserted while excusing, which the ratio leaves out."""
+        self.excusing = False
 
     def _deviation(self, inserted: int, sampled: int) -> float:
         """How far sampling runs behind the ratio (positive: samples are owed), rounded towards 0 by its float error.
@@ -40,14 +47,14 @@ class RateLimiter:
         The product's rounding must not push a deviation that is exactly the error buffer past it (with 2
         error_buffer = batch + step r the two sides would then both wait).
         """
-        owed = (inserted - self.min_size) * self.samples_per_insert
+        owed = (inserted - self.excused - self.min_size) * self.samples_per_insert
         deviation = owed - sampled
         slack = _ROUNDING * (abs(owed) + sampled)
         return max(deviation - slack, 0.0) if deviation > 0 else min(deviation + slack, 0.0)
 
     def can_insert(self, n: int) -> bool:
         """Whether `n` more inserted transitions keep sampling within the error buffer."""
-        if self.samples_per_insert is None or self.inserted < self.min_size:
+        if self.samples_per_insert is None or self.excusing or self.inserted < self.min_size:
             return True
         return self._deviation(self.inserted + n, self.sampled) <= self.error_buffer
 
@@ -59,9 +66,9 @@ class RateLimiter:
             >>> limiter.headroom(), limiter.insert(5), limiter.headroom()
             (6.0, None, 1.0)
         """
-        if self.samples_per_insert is None:
+        if self.samples_per_insert is None or self.excusing:
             return float("inf")
-        most = self.min_size + (self.sampled + self.error_buffer) / self.samples_per_insert
+        most = self.min_size + self.excused + (self.sampled + self.error_buffer) / self.samples_per_insert
         return max(0.0, most - self.inserted)
 
     def can_sample(self, batch_size: int) -> bool:
@@ -75,6 +82,8 @@ class RateLimiter:
     def insert(self, n: int) -> None:
         """Record `n` inserted transitions."""
         self.inserted += n
+        if self.excusing:
+            self.excused += n
 
     def sample(self, batch_size: int) -> None:
         """Record a sampled batch."""

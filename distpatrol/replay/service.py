@@ -16,6 +16,10 @@ from distpatrol.transport.codec import Codec, DecodeError, DropCounts
 from distpatrol.transport.keys import Keys
 
 
+#: The credits share while inserts are excused (no limit; a msgpack int).
+_UNLIMITED_SHARE = 2**62
+
+
 class ReplayService:
     """A ReplayBuffer behind the transport: every message is decoded strictly, and a bad one is dropped and counted.
 
@@ -24,7 +28,9 @@ class ReplayService:
     caller's thread; with Zenoh, callbacks run on Zenoh's threads and one lock guards the buffer.
     A callback never waits: with a samples-per-insert ratio, `run` publishes insert credits
     (each of `n_workers` gets an equal share of the rate limiter's headroom) and the workers hold
-    their steps (actors.credit_gate), so sample queries always get through.
+    their steps (actors.credit_gate), so sample queries always get through. When the learner, once it
+    has sampled, asks for nothing for `replay.learner_timeout_s`, the limiter excuses inserts until
+    it asks again (the workers keep acting on their last weights while it restarts).
     """
 
     #: Seconds between two credit messages when nothing changed (how soon a new worker hears).
@@ -39,6 +45,11 @@ class ReplayService:
         self.keys = keys
         self.n_workers = n_workers
         self.gated = buffer.limiter.samples_per_insert is not None
+        self.learner_timeout_s = buffer.config.learner_timeout_s if self.gated else None
+        self._last_request: float | None = None
+        """When the learner last asked for a sample (None: never yet)."""
+        self.learner_absences = 0
+        """Times the learner went quiet past learner_timeout_s."""
         self.lock = threading.Lock()
         self.changed = threading.Event()
         """Set when a sample or an ingest may have changed the credits."""
@@ -84,9 +95,20 @@ class ReplayService:
     def credits(self) -> bytes:
         """The credits message now: each worker's share of the headroom, and the next sequence number of each."""
         with self.lock:
-            share = math.ceil(self.buffer.limiter.headroom() / self.n_workers)
+            self._excuse_if_learner_gone()
+            headroom = self.buffer.limiter.headroom()
+            share = _UNLIMITED_SHARE if math.isinf(headroom) else math.ceil(headroom / self.n_workers)
             next_seq = [self.buffer.next_seq.get(w, 0) for w in range(self.n_workers)]
         return self.codec.encode_credits(share, np.array(next_seq, dtype=np.int64))
+
+    def _excuse_if_learner_gone(self) -> None:
+        """Start excusing inserts when the learner, having sampled, has been quiet past learner_timeout_s (lock held)."""
+        limiter, last = self.buffer.limiter, self._last_request
+        if self.learner_timeout_s is None or last is None or limiter.excusing:
+            return
+        if time.monotonic() - last > self.learner_timeout_s:
+            limiter.excusing = True
+            self.learner_absences += 1
 
     def ingest(self, key: str, payload: bytes) -> int:
         """Decode a transitions message and insert it; returns the agent-transitions inserted (0 when dropped)."""
@@ -129,6 +151,8 @@ class ReplayService:
             self.drops.add(error.reason)
             return self.codec.encode_sample(None, 0)
         with self.lock:
+            self._last_request = time.monotonic()
+            self.buffer.limiter.excusing = False
             sample = self.buffer.sample(request.batch_size, request.beta)
             if sample is None:
                 self.not_ready += 1
@@ -206,6 +230,7 @@ class ReplayService:
             "priority_updates": self.priority_updates,
             "restored_messages": self.restored_messages,
             "restored_gaps": self.restored_gaps,
-            **({"credits_published": self.credits_published} if self.gated else {}),
+            **({"credits_published": self.credits_published, "excused": self.buffer.limiter.excused,
+                "learner_absences": self.learner_absences} if self.gated else {}),
             "dropped": dict(self.drops.counts),
         }

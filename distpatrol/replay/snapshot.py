@@ -28,7 +28,7 @@ _SAMPLER = {True: ("sampler.tree.grid", "sampler.tree.sums", "sampler.tree.mins"
 _GROWN = tuple(f"streams.{name}" for name in NStepStreams._GROWN)
 _COUNTERS = (
     "storage.size", "storage.state_writer.cursor", "writer.cursor", "streams.count", "streams.pending",
-    "limiter.inserted", "limiter.sampled", "gaps", "inserted", "sampled", "evicted",
+    "limiter.inserted", "limiter.sampled", "limiter.excused", "gaps", "inserted", "sampled", "evicted",
 )
 _SAMPLER_COUNTERS = {True: ("sampler.max_priority",), False: ("sampler.high",)}
 #: What must match between a snapshot and the buffer it is restored into.

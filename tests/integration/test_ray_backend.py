@@ -114,9 +114,10 @@ def test_a_smoke_run_trains_and_every_message_is_accounted_for(embedded_ray, tmp
     assert replay["gaps"] == 0 and replay["dropped"] == {}
     assert roles["learner"]["updates"] > 0 and roles["learner"]["weights_published"] >= 1
     assert all(w["weights_applied"] >= 1 for w in roles["workers"])
-    # inserts never led the samples by more than the error buffer and a step of each worker
+    # inserts never led the samples by more than the error buffer and a step of each worker (leaving out the
+    # ones excused while the learner, on a busy machine, asked for nothing past replay.learner_timeout_s)
     step = cfg.env.batch * cfg.env.n_agents
-    lead = replay["inserted"] - cfg.replay.min_size - replay["sampled"] / cfg.replay.samples_per_insert
+    lead = replay["inserted"] - replay["excused"] - cfg.replay.min_size - replay["sampled"] / cfg.replay.samples_per_insert
     assert lead <= cfg.replay.error_buffer + 2 * step and replay["credits_published"] > 0, replay
     targets = json.loads((tmp_path / "prometheus_targets.json").read_text())
     assert sorted(t["labels"]["role"] for t in targets) == ["driver", "learner", "replay", "worker", "worker"]

@@ -100,3 +100,17 @@ def test_buffer_sample_returns_none_until_allowed():
     assert rb.sample(4, 0.4) is not None  # deviation 0 -> -4
     assert rb.sample(1, 0.4) is None  # the ratio says wait for inserts
     assert rb.limiter.headroom() == 8 and rb.limiter.can_insert(8) and not rb.limiter.can_insert(9)
+
+
+def test_inserts_made_while_excusing_are_left_out_of_the_ratio():
+    limiter = RateLimiter(min_size=4, samples_per_insert=1.0, error_buffer=8.0)
+    limiter.insert(12)  # deviation +8: inserts wait
+    assert not limiter.can_insert(1) and limiter.headroom() == 0
+    limiter.excusing = True  # the learner is gone
+    assert limiter.can_insert(10**6) and limiter.headroom() == float("inf")
+    limiter.insert(1000)
+    limiter.excusing = False  # it samples again: as if the 1000 never came
+    assert limiter.excused == 1000 and limiter.headroom() == 0 and not limiter.can_insert(1)
+    assert limiter.can_sample(16) and not limiter.can_sample(17)
+    limiter.sample(16)
+    assert limiter.headroom() == 16

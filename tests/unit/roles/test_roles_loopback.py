@@ -156,3 +156,41 @@ def test_workers_hold_their_steps_on_the_replay_credits_and_go_on_when_the_learn
         for thread in threads:
             thread.join(timeout=10)
     assert not any(thread.is_alive() for thread in threads)
+
+
+def test_workers_keep_acting_while_the_learner_is_gone_and_hold_again_once_it_samples(bus):
+    cfg = load_config(
+        ExperimentConfig, "configs/smoke.yaml",
+        ["train.workers=2", "replay.samples_per_insert=1.0", "replay.error_buffer=64", "replay.min_size=16",
+         "learner.batch_size=16", "replay.learner_timeout_s=0.3"],
+    )
+    service, learner, actors = _roles(cfg, bus, workers=2)
+    threads = [threading.Thread(target=role.run, daemon=True) for role in (service, *actors)]
+    for thread in threads:
+        thread.start()
+    step = cfg.env.batch * cfg.env.n_agents
+    limit = cfg.replay.min_size + cfg.replay.error_buffer
+    limiter = service.buffer.limiter
+    try:
+        # a learner that never sampled is not gone: the workers wait for its first sample
+        held = _settled(lambda: service.stats()["ingested"], still_s=0.8)
+        assert held <= limit + 2 * step and service.stats()["learner_absences"] == 0
+        assert learner.update() is not None  # it samples, then goes quiet past the timeout
+        deadline = time.monotonic() + 30
+        while service.stats()["ingested"] < limit + 16 + 20 * step and time.monotonic() < deadline:
+            time.sleep(0.05)
+        stats = service.stats()
+        assert stats["ingested"] >= limit + 16 + 20 * step, stats
+        assert stats["learner_absences"] == 1 and stats["excused"] > 0
+        # it samples again: the ratio holds once more, leaving out what was inserted while it was gone
+        assert learner.update() is not None
+        settled = _settled(lambda: service.stats()["ingested"])
+        lead = limiter.inserted - limiter.excused - cfg.replay.min_size - limiter.sampled
+        assert not limiter.excusing and lead <= cfg.replay.error_buffer + 2 * step, (settled, lead)
+        assert service.stats()["dropped"] == {}
+    finally:
+        for role in (*actors, service):
+            role.stop()
+        for thread in threads:
+            thread.join(timeout=10)
+    assert not any(thread.is_alive() for thread in threads)
