@@ -11,15 +11,21 @@ from typing import TextIO
 
 import numpy as np
 
-from distpatrol.actors.worker_state import capture_worker, restore_worker
+from distpatrol.actors.worker_state import capture_actor, restore_actor
 from distpatrol.config.load import dump_config
 from distpatrol.config.schema import ExperimentConfig
 from distpatrol.launch.progress import Progress
+from distpatrol.launch.roles import (
+    env_facts,
+    make_env_actor,
+    make_learner_actor,
+    make_replay_service,
+    open_transport,
+    resume_replay,
+    snapshot_replay,
+)
 from distpatrol.launch.signals import StopRequest
 from distpatrol.learner.checkpoint import load_checkpoint_arrays
-from distpatrol.launch.roles import (
-    env_facts, make_env_actor, make_learner_actor, make_replay_service, open_transport, resume_replay, snapshot_replay,
-)
 
 
 @dataclass
@@ -71,6 +77,8 @@ def train_local(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, e
         record = resumed_log(out, counters["episodes"])
         env_steps, credit = counters["env_steps"], counters.get("credit", 0.0)
         exact = _restore_workers(actors, counters["workers"], load_checkpoint_arrays(resume))
+        if exact:
+            learner.workers_restored([actor.vae.version for actor in actors if actor.vae is not None])
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.yaml").write_text(dump_config(cfg))
     t = cfg.train
@@ -135,14 +143,10 @@ def train_local(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, e
 
 
 def _counters(record: TrainLog, env_steps: int, credit: float, actors) -> tuple[dict, dict]:
-    """Loop counters and each worker's whole state (JSON, and arrays keyed "<worker>/<path>"), for an exact resume.
-
-    A worker's newest received weights are loaded first: its next step would load them before acting anyway.
-    """
+    """Loop counters and each worker's whole state (JSON, and arrays keyed "<worker>/<path>"), for an exact resume."""
     workers, arrays = [], {}
     for index, actor in enumerate(actors):
-        actor.apply_weights()
-        state_arrays, state = capture_worker(actor.worker)
+        state_arrays, state = capture_actor(actor)
         workers.append({**actor.worker.counters(), "state": state})
         arrays |= {f"{index}/{path}": array for path, array in state_arrays.items()}
     return {"episodes": len(record.episodes), "env_steps": env_steps, "credit": credit, "workers": workers}, arrays
@@ -155,7 +159,7 @@ def _restore_workers(actors, saved: list[dict], arrays: dict) -> bool:
         if exact:
             prefix = f"{index}/"
             mine = {k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)}
-            restore_worker(actor.worker, mine, counters["state"])
+            restore_actor(actor, mine, counters["state"])
         else:
             actor.worker.restore(counters)
     return exact

@@ -11,6 +11,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from safetensors import SafetensorError
+from safetensors.numpy import load_file as load_arrays
+from safetensors.numpy import save_file as save_arrays
 from safetensors.torch import load_file, save_file
 
 from distpatrol.agents.dqn.weights import POLICY_FILE, save_network
@@ -26,6 +29,8 @@ ARRAYS_FILE = "arrays.npz"
 VAE_FILE = "vae.safetensors"
 """Online VAE training (vae.online): the VAE-UNet's weights, a file `load_vae` reads."""
 VAE_OPTIMIZER_FILE = "vae_optimizer.safetensors"
+VAE_EXAMPLES_FILE = "vae_examples.safetensors"
+"""Online VAE training: the filled slots of the learner's example ring (its `received` count is in state.json)."""
 
 
 class CheckpointError(SealError):
@@ -103,12 +108,14 @@ def load_checkpoint(folder: Path, learner: Learner, vae: OnlineVAE | None = None
 
 
 def _save_vae(folder: Path, vae: OnlineVAE) -> dict:
-    """Write the online VAE's weights and Adam moments; its counters, optimizer groups and RNG, for state.json."""
+    """Write the online VAE's weights, Adam moments and example ring; its counters, optimizer groups and RNG, for state.json."""
     save_vae(vae.update.model, folder / VAE_FILE, info={"online_updates": vae.updates, "version": vae.version})
     tensors, groups = _flatten_optimizer(vae.update.optimizer.state_dict())
     save_file(tensors, str(folder / VAE_OPTIMIZER_FILE))
+    examples, received = vae.buffer.snapshot()
+    save_arrays(examples, str(folder / VAE_EXAMPLES_FILE))
     return {"updates": vae.updates, "version": vae.version, "weights_published": vae.weights_published,
-            "loss": vae.loss, "param_groups": groups, "rng": vae.rng.bit_generator.state}
+            "loss": vae.loss, "param_groups": groups, "rng": vae.rng.bit_generator.state, "examples_received": received}
 
 
 def _load_vae(folder: Path, vae: OnlineVAE, state: dict) -> None:
@@ -118,6 +125,16 @@ def _load_vae(folder: Path, vae: OnlineVAE, state: dict) -> None:
     vae.updates, vae.version, vae.weights_published = state["updates"], state["version"], state["weights_published"]
     vae.loss = state["loss"]
     vae.rng.bit_generator.state = state["rng"]
+    if "examples_received" in state:  # else a checkpoint from before the ring was kept: the ring starts empty
+        _load_examples(folder / VAE_EXAMPLES_FILE, vae, state["examples_received"])
+
+
+def _load_examples(path: Path, vae: OnlineVAE, received: int) -> None:
+    """Refill the online VAE's example ring from `path`; CheckpointError naming the file if it is unreadable or does not fit."""
+    try:
+        vae.buffer.restore(load_arrays(str(path)), received)
+    except (OSError, SafetensorError, ValueError) as error:
+        raise CheckpointError(f"{path}: the VAE example ring cannot be restored ({error})") from None
 
 
 def latest_checkpoint(run_dir: Path) -> Path:

@@ -113,6 +113,12 @@ class LearnerActor:
                 self._vae_restored = self.vae.updates > 0
             return counters
 
+    def workers_restored(self, vae_versions: list[int]) -> None:
+        """The workers were restored whole, holding these VAE versions: the restored VAE goes out again only if one
+        holds another than the last this learner published (else they act on exactly the weights they had)."""
+        if self.vae is not None:
+            self._vae_restored = self.vae.updates > 0 and any(v != self.vae.version for v in vae_versions)
+
     def weights_digest(self) -> str:
         """sha256 of the online weights (safetensors bytes): equal digests, equal networks."""
         return hashlib.sha256(weights_to_bytes(self.learner.online)).hexdigest()

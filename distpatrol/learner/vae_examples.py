@@ -45,6 +45,29 @@ class ExampleBuffer:
             self.truth[slots] = truth
             self.received += len(visited)
 
+    def snapshot(self) -> tuple[dict[str, np.ndarray], int]:
+        """The filled slots ("obs", "truth": copies, in slot order) and `received`: what `restore` takes back."""
+        with self._lock:
+            n = len(self)
+            return {"obs": self.obs[:n].copy(), "truth": self.truth[:n].copy()}, self.received
+
+    def restore(self, arrays: dict[str, np.ndarray], received: int) -> None:
+        """Put back the ring of a `snapshot` (slots, and `received`, which places the next example).
+
+        Raises:
+            ValueError: naming the array missing or not of this ring's shape and dtype (a ring of another size or map).
+        """
+        n = min(received, self.capacity)
+        for name, into in (("obs", self.obs), ("truth", self.truth)):
+            saved = arrays.get(name)
+            expected = ((n, *into.shape[1:]), into.dtype)
+            if saved is None or (saved.shape, saved.dtype) != expected:
+                found = "missing" if saved is None else f"{saved.shape} {saved.dtype}"
+                raise ValueError(f"{name}: {found}, this ring of {self.capacity} takes {expected[0]} {expected[1]} after {received}")
+        with self._lock:
+            self.obs[:n], self.truth[:n] = arrays["obs"], arrays["truth"]
+            self.received = received
+
     def sample(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """`n` distinct examples drawn uniformly (n <= len): observations (n, 2, H, W) and ground truths (n, H, W), copies."""
         with self._lock:

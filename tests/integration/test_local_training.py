@@ -28,7 +28,7 @@ def test_train_command_writes_checkpoints_curve_and_report(tmp_path):
     out = tmp_path / "run"
     result = subprocess.run(
         [sys.executable, "-m", "distpatrol.cli", "train", "--config", "configs/smoke.yaml", "learner.steps=50", "train.episodes=1000", "-o", str(out)],
-        cwd=ROOT, capture_output=True, text=True, timeout=600,
+        cwd=ROOT, capture_output=True, text=True, timeout=600, check=False,
     )
     assert result.returncode == 0, result.stderr
     assert "[train]" in result.stderr and "[evaluate]" in result.stderr
@@ -115,3 +115,37 @@ def test_a_run_stopped_at_update_100_and_resumed_is_bitwise_the_run_never_stoppe
     ra, rb = read_snapshot(tmp_path / "whole" / "replay" / "final"), read_snapshot(tmp_path / "cut" / "replay" / "final")
     assert ra.meta == rb.meta and ra.arrays.keys() == rb.arrays.keys()
     assert all(np.array_equal(ra.arrays[k], rb.arrays[k]) for k in ra.arrays)
+
+
+def test_a_resumed_run_with_online_vae_training_is_bitwise_the_run_never_stopped(tmp_path):
+    """Worker VAE weights and versions, the learner's VAE, Adam moments, example ring, RNG and counters all carry over."""
+    from distpatrol.maps import load_lake
+    from distpatrol.models.vae_checkpoint import save_vae
+    from distpatrol.models.vae_unet import VAEUNet
+
+    torch.manual_seed(0)
+    weights = save_vae(VAEUNet(width=2), tmp_path / "vae.safetensors", info={"map_shape": list(load_lake("random:7:32x32").mask.shape)})
+    common = (
+        "train.workers=2", "train.episodes=100000", "train.eval_every=100000", "train.checkpoint_every=100000",
+        "replay.min_size=16", "learner.batch_size=8", "env.estimator=vae_unet", f"env.estimator_weights={weights}",
+        "vae.online=true", "vae.examples_every=2", "vae.online_every=2", "vae.online_batch=4", "vae.online_buffer=8",
+        "vae.weights_every=2", "vae.perceptual=none", "vae.threads=1",
+    )
+    whole = train_local(smoke(*common, "learner.steps=60"), tmp_path / "whole", log=io.StringIO()).final_checkpoint
+    cut = train_local(smoke(*common, "learner.steps=30"), tmp_path / "cut", log=io.StringIO()).final_checkpoint
+    at_cut = json.loads((cut / "state.json").read_text())
+    # the cut falls where the workers hold published VAE weights and the learner's ring has wrapped
+    assert at_cut["vae"]["version"] > 0 and at_cut["vae"]["examples_received"] > 8
+    assert all(w["state"]["vae.version"] == at_cut["vae"]["version"] for w in at_cut["counters"]["workers"])
+    again = train_local(smoke(*common, "learner.steps=60"), tmp_path / "cut", resume=cut, log=io.StringIO()).final_checkpoint
+    # the learner's VAE weights, its Adam moments and its example ring, besides the Q-network's files
+    for name in ("vae.safetensors", "vae_optimizer.safetensors", "vae_examples.safetensors", "policy.safetensors",
+                 "optimizer.safetensors"):
+        a, b = load_file(str(whole / name)), load_file(str(again / name))
+        assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a), name
+    # counters, VAE versions and RNGs of learner and workers; every worker array, its VAE-UNet weights included
+    state_a, state_b = (json.loads((c / "state.json").read_text()) for c in (whole, again))
+    assert state_a == state_b and state_a["vae"]["updates"] > at_cut["vae"]["updates"]
+    a, b = (np.load(c / "arrays.npz") for c in (whole, again))
+    assert any(k.startswith("1/vae.") for k in a.files) and any(k.startswith("0/env.estimator._generator") for k in a.files)
+    assert a.files == b.files and all(np.array_equal(a[k], b[k]) for k in a.files)

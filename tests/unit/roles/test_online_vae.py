@@ -90,6 +90,15 @@ def test_checkpoint_and_restore_keep_the_vae_weights_optimizer_and_version(cfg, 
     assert weights_to_bytes(again.vae.update.model) == weights_to_bytes(vae.update.model)
     for a, b in zip(again.vae.update.optimizer.state_dict()["state"].values(), moments.values(), strict=True):
         assert all(torch.equal(a[k], b[k]) for k in ("exp_avg", "exp_avg_sq"))
+    # workers restored whole, all on the learner's last version, get nothing again; one on another version gets a newer one
+    version = again.vae.version
+    again.workers_restored([version, version])
+    again.publish_weights()
+    assert (again.vae.version, again.vae.weights_published) == (version, vae.weights_published)
+    again.restore(str(tmp_path / "again"))
+    again.workers_restored([version, 0])
+    again.publish_weights()
+    assert again.vae.version == version + 1
     # the restored weights go out with the next Q-network weights, under a newer version
     worker = make_env_actor(cfg, 0, LoopbackTransport(bus), facts=facts)
     fresh.publish_weights()
