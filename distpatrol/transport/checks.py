@@ -145,6 +145,22 @@ def cells_fault(positions, trail, height, width):  # pragma: no cover - compiled
     return OK
 
 
+#: What priorities_fault returns beside OK: a NaN or infinite priority, or (all finite) a negative one.
+NON_FINITE, NEGATIVE = 1, 2
+
+
+@numba.njit(cache=True, nogil=True)
+def priorities_fault(values):  # pragma: no cover - compiled
+    """OK, NON_FINITE (a NaN or infinite value anywhere) or NEGATIVE (every value finite, one below 0)."""
+    fault = OK
+    for value in values:
+        if not math.isfinite(value):
+            return NON_FINITE
+        if value < 0.0:
+            fault = NEGATIVE
+    return fault
+
+
 @numba.njit(cache=True, nogil=True)
 def all_finite(values):  # pragma: no cover - compiled
     """Whether no value of a float array is NaN or infinite."""

@@ -392,8 +392,11 @@ class Codec:
         rows = _row_count(msg["index"], "index", _I64, (), lim.max_sample)
         fields = self._rows_of(rows)
         index = _nonnegative(_take(msg["index"], fields.index), "index")
-        priorities = _finite(_take(msg["priorities"], fields.priorities), "priorities")
-        if priorities.min() < 0:
+        priorities = _take(msg["priorities"], fields.priorities)
+        fault = checks.priorities_fault(priorities)
+        if fault == checks.NON_FINITE:
+            raise _non_finite("priorities")
+        if fault == checks.NEGATIVE:
             raise DecodeError("value", "priorities: expected values >= 0")
         generation = _nonnegative(_take(msg["generation"], fields.generation), "generation")
         return Priorities(index=index, generation=generation, priorities=priorities)
@@ -811,6 +814,9 @@ def _unpack(data: bytes, kind: str, keys: frozenset, max_bytes: int) -> dict:
         # "v" first, as we write it, and what follows cannot be the version: refused unparsed (a deep nesting
         # there would cost the whole parse)
         raise DecodeError("version", f"schema version: first byte 0x{data[3]:02x}, expected {SCHEMA_VERSION}")
+    if len(data) > _KIND_AT and data.startswith(_VERSION_AND_KIND_KEY, 1) and not _STR_TAG[data[_KIND_AT]]:
+        # the kind next, as we write it, and what follows is no string: refused unparsed too
+        raise DecodeError("kind", f"message kind: first byte 0x{data[_KIND_AT]:02x}, expected a string")
     try:
         msg = msgpack.unpackb(data, max_bin_len=max_bytes, **_UNPACK_OPTIONS)
     except (ValueError, TypeError, msgpack.UnpackException) as exc:
@@ -832,6 +838,11 @@ _UNPACK_OPTIONS = dict(raw=False, strict_map_key=True, max_str_len=64, max_array
 _VERSION_KEY = msgpack.packb("v")
 #: By first byte: whether a msgpack object starting with it cannot be SCHEMA_VERSION (its fixint, or an int tag).
 _NOT_THE_VERSION = tuple(b != SCHEMA_VERSION and not 0xCC <= b <= 0xD3 for b in range(256))
+#: The version entry and the kind's key, as our messages start after their map header; the kind's value follows.
+_VERSION_AND_KIND_KEY = _VERSION_KEY + msgpack.packb(SCHEMA_VERSION) + msgpack.packb("k")
+_KIND_AT = 1 + len(_VERSION_AND_KIND_KEY)
+#: By first byte: whether a msgpack object starting with it is a string (fixstr, str 8, 16, 32).
+_STR_TAG = tuple(0xA0 <= b <= 0xBF or 0xD9 <= b <= 0xDB for b in range(256))
 
 
 def _keys(value, keys: frozenset, name: str) -> None:

@@ -62,8 +62,8 @@ def test_each_kind_is_refused_for_its_own_reason():
                 service.apply_priorities(keys.priorities, data)
             else:
                 service.ingest(target, data)
-        if kind == "deep_nesting":  # nested lists where the version belongs: refused as a bad version
-            assert set(service.drops.counts) <= {"malformed", "version"} and service.drops.total == 5, kind
+        if kind == "deep_nesting":  # nested lists where the version or the kind belongs: refused as a bad one
+            assert set(service.drops.counts) <= {"malformed", "version", "kind"} and service.drops.total == 5, kind
         else:
             assert service.drops.counts == {reason: 5}, kind
         assert buffer.inserted == inserted, kind

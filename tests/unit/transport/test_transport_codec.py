@@ -179,6 +179,18 @@ def test_version_kind_and_keys():
     assert reason(CODEC.decode_step_batch, edit(data, lambda m: m["lakes"].update(x=0))) == "keys"
 
 
+def test_a_version_or_kind_that_cannot_be_ours_is_refused_before_msgpack_reads_what_follows():
+    nesting = b"\x91" * 5000 + b"\x00"  # past msgpack's nesting limit: a parse would fail on it, at length
+    assert reason(CODEC.decode_step_batch, b"\x82\xa1v" + nesting) == "version"
+    assert reason(CODEC.decode_step_batch, b"\x82\xa1v\x01\xa1k" + nesting) == "kind"
+    assert reason(CODEC.decode_priorities, b"\x82\xa1v\x01\xa1k" + nesting) == "kind"
+    # a kind that is a string goes on to msgpack, however it is encoded
+    data = CODEC.encode_step_batch(random_batch())
+    as_str8 = data.replace(b"\xaastep_batch", b"\xd9\x0astep_batch", 1)
+    assert as_str8 != data and CODEC.decode_step_batch(as_str8).seq == CODEC.decode_step_batch(data).seq
+    assert reason(CODEC.decode_step_batch, b"\x82\xa1v\x01\xa1k\xa1x" + nesting) == "malformed"
+
+
 @pytest.mark.parametrize(
     ("change", "expected"),
     [
@@ -531,7 +543,7 @@ def _kernels() -> dict:
 def test_warm_up_compiles_every_check_the_decoders_call():
     CODEC.warm_up()
     signatures = {name: list(kernel.signatures) for name, kernel in _kernels().items()}
-    assert len(signatures) == 6 and all(signatures.values())
+    assert len(signatures) == 7 and all(signatures.values())
     CODEC.decode_step_batch(CODEC.encode_step_batch(random_batch()))
     CODEC.decode_sample(CODEC.encode_sample(random_sample(), 1))
     CODEC.decode_priorities(CODEC.encode_priorities(np.arange(3), np.arange(3), np.ones(3)))
@@ -555,7 +567,7 @@ def test_compiled_checks_load_from_the_cache_in_a_fresh_process():
     )
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True)
     counts = json.loads(result.stdout.strip().splitlines()[-1])
-    assert len(counts) == 6 and all(hits >= 1 and misses == 0 for hits, misses in counts), counts
+    assert len(counts) == len(_kernels()) and all(hits >= 1 and misses == 0 for hits, misses in counts), counts
 
 
 def _bad_cells(m):
