@@ -196,6 +196,9 @@ def build_parser() -> argparse.ArgumentParser:
         cr.add_argument("--kill-at", type=float, default=90.0, help="seconds into the run of the kill")
         cr.add_argument("--after", type=float, default=60.0, help="seconds the run goes on after the kill")
         cr.add_argument("--snapshot-every", type=float, default=30.0, help="seconds between replay snapshots")
+        cr.add_argument("--trials", type=int, default=1, help="runs, each killed once (their figures and the worst of each)")
+        cr.add_argument("--jitter", type=float, default=0.0, help="each trial kills at --kill-at plus up to this many seconds (uniform)")
+        cr.add_argument("--seed", type=int, default=0, help="seed of the trials' kill times")
         cr.add_argument("-o", "--out", type=Path, default=None, help=f"run folder (default: runs/chaos-{role}-kill/<time>)")
         cr.add_argument("--json", action="store_true", help="print only the JSON object")
         cr.set_defaults(func=_cmd_chaos_role_kill, role=role)
@@ -373,7 +376,8 @@ def _cmd_chaos_hostile(args: argparse.Namespace) -> int:
     result = chaos_hostile(hostile=args.hostile, valid=args.valid, lakes=args.lakes)
     if not args.json:
         print(f"{result['rejected']:,} of {result['hostile_messages']:,} hostile messages rejected and counted, "
-              f"{result['crashes']} crashes; valid ingest at {result['valid_rate_ratio']:.0%} of the clean rate; "
+              f"{result['crashes']} crashes; valid ingest at {result['valid_rate_ratio']:.0%} of the clean rate "
+              f"({result['floor_rate_ratio']:.0%} with empty messages instead); "
               f"RSS +{result['rss_growth_mib']} MiB")
     print(json.dumps(result))
     return 0 if result["all_rejected_and_counted"] and not result["crashes"] and result["only_valid_items_in_buffer"] else 1
@@ -421,20 +425,28 @@ def _cmd_chaos_slow_consumer(args: argparse.Namespace) -> int:
 
 
 def _cmd_chaos_role_kill(args: argparse.Namespace) -> int:
-    from distpatrol.chaos.role_kill import chaos_role_kill
+    from distpatrol.chaos.role_kill import chaos_role_kill, chaos_role_kill_trials
 
     cfg, out = _ray_chaos_run(args, f"{args.role}-kill")
     if cfg is None:
         return 2
-    result = chaos_role_kill(
-        cfg, out, role=args.role, kill_at_s=args.kill_at, after_s=args.after, snapshot_every_s=args.snapshot_every
-    )
+    scenario = {"role": args.role, "after_s": args.after, "snapshot_every_s": args.snapshot_every}
+    if args.trials > 1 or args.jitter:
+        result = chaos_role_kill_trials(
+            cfg, out, trials=args.trials, kill_at_s=args.kill_at, jitter_s=args.jitter, seed=args.seed, **scenario
+        )
+        if not args.json:
+            print(f"{args.role} killed in {result['trials']} runs: {result['passed']} passed; worst times {result['worst']}; "
+                  f"{result['messages_lost']} messages lost, {result['duplicates']} duplicates")
+        print(json.dumps(result))
+        return 0 if result["passed"] == result["trials"] else 1
+    result = chaos_role_kill(cfg, out, kill_at_s=args.kill_at, **scenario)
     if not args.json:
         print(f"{args.role} killed: noticed in {result['detected_s']} s, back in {result['back_s']} s, the learner trained "
               f"again {result['learner_resumed_s']} s later, workers on new weights {result['workers_on_new_weights_s']} s "
               f"later; {result['messages_lost']} messages lost, accounted exactly: {result['accounted_exactly']}")
     print(json.dumps(result))
-    return 0 if result["within_budgets"] and result["accounted_exactly"] and not result["duplicates"] else 1
+    return 0 if result["passed"] else 1
 
 
 def _cmd_chaos_soak(args: argparse.Namespace) -> int:

@@ -40,7 +40,8 @@ def chaos_hostile(
     """Feed a ReplayService `valid` StepBatches alone, then `valid` more mixed with `hostile` hostile messages.
 
     Both phases run on one service (its buffer full and wrapped by the clean phase, so memory is
-    measured at steady state). The hostile messages, of every kind in KINDS in turn, are spread
+    measured at steady state). A third phase mixes as many empty messages instead, the cheapest
+    refusal there is: its ratio (`floor_rate_ratio`) bounds what any refusal cost could reach. The hostile messages, of every kind in KINDS in turn, are spread
     evenly between the mixed phase's valid ones. Only the ingest calls are timed; messages are
     encoded chunk by chunk before each clock starts.
 
@@ -66,25 +67,33 @@ def chaos_hostile(
     inserted_before = buffer.inserted
     mixed = _feed(service, stream, valid, corpus)
     counted = service.drops.total - drops_before
+    inserted_after, dropped = buffer.inserted, dict(service.drops.counts)
+    floor = _feed(service, stream, valid, [("empty", keys.transitions(0), b"")] * hostile)
     return {
         "bench": "chaos_hostile",
         "hostile_messages": hostile,
         "valid_messages_per_phase": valid,
         "clean_transitions_per_s": round(clean["transitions"] / clean["seconds"], 1),
         "mixed_transitions_per_s": round(mixed["transitions"] / mixed["seconds"], 1),
-        "valid_rate_ratio": round(clean["seconds"] / mixed["seconds"] * mixed["transitions"] / clean["transitions"], 3),
+        "valid_rate_ratio": _ratio(clean, mixed),
+        "floor_rate_ratio": _ratio(clean, floor),
         "rejected": counted,
         "all_rejected_and_counted": counted == hostile,
         "crashes": mixed["crashes"] + clean["crashes"],
         "valid_inserted": mixed["transitions"],
-        "only_valid_items_in_buffer": buffer.inserted - inserted_before == mixed["transitions"],
-        "dropped_by_reason": dict(service.drops.counts),
+        "only_valid_items_in_buffer": inserted_after - inserted_before == mixed["transitions"],
+        "dropped_by_reason": dropped,
         "hostile_by_kind": dict(Counter(kind for kind, _, _ in corpus)),
         "rss_growth_mib": round((mixed["peak_rss"] - clean["peak_rss"]) / 2**20, 1),
         "message_bytes": clean["bytes"] // max(clean["messages"], 1),
         "lakes": lakes,
         "n_agents": n_agents,
     }
+
+
+def _ratio(clean: dict, mixed: dict) -> float:
+    """Valid agent-transitions per second of a mixed phase over the clean phase's."""
+    return round(clean["seconds"] / mixed["seconds"] * mixed["transitions"] / clean["transitions"], 3)
 
 
 def _feed(service: ReplayService, batches: Iterator[StepBatch], valid: int, corpus: list) -> dict:

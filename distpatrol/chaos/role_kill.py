@@ -11,6 +11,8 @@ import time
 from pathlib import Path
 from typing import TextIO
 
+import numpy as np
+
 from distpatrol.config.schema import ExperimentConfig
 from distpatrol.launch.distributed import accounted, train_distributed
 
@@ -45,10 +47,13 @@ class _Kill:
     polls: list = dataclasses.field(default_factory=list)
     """(elapsed, env steps) of the polls before the kill."""
     snapshot: dict = dataclasses.field(default_factory=dict)
+    restarts: dict = dataclasses.field(default_factory=dict)
+    """The driver's last counts of role and worker restarts."""
 
     def __call__(self, stats: dict, elapsed: float) -> None:
         victim, learner, workers = stats[self.role], stats["learner"], stats["workers"]
         self.snapshot = {k: v for k, v in stats["driver"].items() if k.startswith("replay_snapshot")} or self.snapshot
+        self.restarts = {k: stats["driver"][k] for k in ("role_restarts", "worker_restarts")}
         env_steps = sum(w["env_steps"] for w in workers)
         if self.killed_pid is None:
             self.polls.append((elapsed, env_steps))
@@ -105,7 +110,7 @@ def chaos_role_kill(
         "learner_updates": {"before_kill": hook.before.get("updates"), "after_restart": hook.back.get("updates"),
                             "at_end": settled["learner"]["updates"]},
         "env_steps_while_down": hook.env_steps_while_down, "env_steps_per_s": hook.env_steps_per_s,
-        "messages_sent": sent, "messages_lost": replay["gaps"] - replay["restored_gaps"],
+        "restarts": hook.restarts, "messages_sent": sent, "messages_lost": replay["gaps"] - replay["restored_gaps"],
         "accounted_exactly": accounted(replay) == sent, "duplicates": replay["dropped"].get("duplicate", 0),
     }
     if role == "replay":
@@ -118,7 +123,38 @@ def chaos_role_kill(
     else:
         result["within_budgets"] = None not in (hook.back_s, hook.resumed_s, hook.weights_s) \
             and hook.back_s + hook.resumed_s <= LEARNER_BUDGET_S and hook.weights_s <= WEIGHTS_BUDGET_S
+    # only the killed role restarted: nothing else crashed
+    result["passed"] = bool(result["within_budgets"] and result["accounted_exactly"] and not result["duplicates"]
+                            and hook.restarts == {"role_restarts": 1, "worker_restarts": 0})
     return result
+
+
+def chaos_role_kill_trials(
+    cfg: ExperimentConfig, out: Path, *, role: str, trials: int, kill_at_s: float, jitter_s: float, seed: int = 0,
+    log: TextIO = sys.stderr, **scenario,
+) -> dict:
+    """`chaos_role_kill` `trials` times, each a fresh run in out/trial_NN killed at kill_at_s + U(0, jitter_s).
+
+    Returns every trial's figures and, over the trials, how many passed (within the budgets, accounted
+    for exactly, no duplicate, nothing but the killed role restarted) and the worst of each time.
+    """
+    if trials < 1 or jitter_s < 0:
+        raise ValueError(f"trials {trials}, jitter {jitter_s}: expected trials >= 1 and jitter >= 0")
+    rng = np.random.default_rng(seed)
+    results = []
+    for trial in range(trials):
+        at = round(kill_at_s + rng.uniform(0.0, jitter_s), 2)
+        print(f"[chaos] {role}-kill trial {trial + 1}/{trials}: kill at {at} s", file=log)
+        result = chaos_role_kill(cfg, out / f"trial_{trial:02d}", role=role, kill_at_s=at, log=log, **scenario)
+        results.append({"kill_at_s": at, **result})
+    times = ("detected_s", "back_s", "learner_resumed_s", "workers_on_new_weights_s")
+    return {
+        "bench": f"chaos_{role}_kill_trials", "trials": trials, "passed": sum(r["passed"] for r in results),
+        "worst": {key: max((r[key] for r in results if r[key] is not None), default=None) for key in times},
+        "missing": {key: sum(r[key] is None for r in results) for key in times},
+        "messages_lost": sum(r["messages_lost"] for r in results), "duplicates": sum(r["duplicates"] for r in results),
+        "results": results,
+    }
 
 
 def _rate(polls: list, window_s: float) -> float | None:

@@ -687,8 +687,11 @@ def _non_finite(name: str) -> DecodeError:
 
 
 def _peek_rows(data: bytes) -> int | None:
-    """The row count of a canonical StepBatch, read off its first array's shape; None where there is no such count."""
-    if len(data) < _ROWS_AT + 3 or data[_ROWS_AT - 1] != 0x91:  # a list of one
+    """The row count of a canonical StepBatch, read off its first array's shape; None where there is no such count.
+
+    None also where the message does not start as one (another version or kind: refused sooner on the msgpack path).
+    """
+    if len(data) < _ROWS_AT + 3 or data[_ROWS_AT - 1] != 0x91 or not data.startswith(_STEP_HEAD):  # a list of one
         return None
     tag = data[_ROWS_AT]
     if tag < 0x80:

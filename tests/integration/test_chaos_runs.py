@@ -48,7 +48,7 @@ def test_a_killed_replay_service_comes_back_from_its_snapshot_and_every_message_
     assert result["learner_resumed_s"] is not None and updates["at_end"] > updates["after_restart"] > 0, result
     assert result["accounted_exactly"], result
     assert result["duplicates"] == 0 and result["messages_lost"] > 0, result
-    assert result["within_budgets"], result
+    assert result["within_budgets"] and result["passed"], result
 
 
 def test_a_killed_learner_comes_back_from_its_checkpoint_and_the_workers_take_its_weights(tmp_path):
@@ -58,6 +58,6 @@ def test_a_killed_learner_comes_back_from_its_checkpoint_and_the_workers_take_it
     result = chaos_role_kill(cfg, tmp_path, role="learner", kill_at_s=10.0, after_s=18.0)
     updates = result["learner_updates"]
     assert result["back_s"] is not None and updates["after_restart"] <= updates["before_kill"] < updates["at_end"], result
-    assert result["within_budgets"] and result["accounted_exactly"], result
+    assert result["within_budgets"] and result["accounted_exactly"] and result["passed"], result
     rates = result["env_steps_per_s"]
     assert rates["while_down"] > 0.5 * rates["before_kill"] > 0, result

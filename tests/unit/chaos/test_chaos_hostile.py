@@ -14,6 +14,8 @@ def test_every_hostile_kind_is_refused_counted_and_kept_out_of_the_buffer():
     assert result["crashes"] == 0 and result["only_valid_items_in_buffer"]
     assert result["valid_inserted"] == 300 * 4 * 4 - 4 * 4 * 2  # every agent of every lake, less two episode starts
     assert set(result["hostile_by_kind"]) == set(KINDS)
+    assert sum(result["dropped_by_reason"].values()) == result["rejected"]  # the empty messages' phase counts apart
+    assert 0 < result["floor_rate_ratio"] and 0 < result["valid_rate_ratio"]
     # each kind lands on the reason that names it
     assert {"malformed", "oversized", "dtype", "shape", "non_finite", "version", "duplicate", "worker", "value"} <= set(
         result["dropped_by_reason"]

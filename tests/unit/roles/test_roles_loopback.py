@@ -182,12 +182,18 @@ def test_workers_keep_acting_while_the_learner_is_gone_and_hold_again_once_it_sa
         stats = service.stats()
         assert stats["ingested"] >= limit + 16 + 20 * step, stats
         assert stats["learner_absences"] == 1 and stats["excused"] > 0
-        # it samples again: the ratio holds once more, leaving out what was inserted while it was gone
-        assert learner.update() is not None
-        settled = _settled(lambda: service.stats()["ingested"])
-        lead = limiter.inserted - limiter.excused - cfg.replay.min_size - limiter.sampled
-        assert not limiter.excusing and lead <= cfg.replay.error_buffer + 2 * step, (settled, lead)
-        assert service.stats()["dropped"] == {}
+        # it is back, sampling every 0.1 s: the ratio holds once more, leaving out what was inserted while it was gone
+        excused = None
+        for _ in range(20):
+            learner.update()
+            with service.lock:
+                lead = limiter.inserted - limiter.excused - cfg.replay.min_size - limiter.sampled
+                assert not limiter.excusing and lead <= cfg.replay.error_buffer + 2 * step, lead
+                excused = limiter.excused if excused is None else excused
+            time.sleep(0.1)
+        final = service.stats()
+        assert final["learner_absences"] == 1 and final["excused"] == excused, (final, excused)
+        assert final["dropped"] == {}
     finally:
         for role in (*actors, service):
             role.stop()
