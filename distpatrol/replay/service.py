@@ -119,7 +119,7 @@ class ReplayService:
         if header is not None and self._refused(worker, *header[:2]):
             return 0
         try:
-            batch = self.codec.decode_step_batch(payload)
+            batch = self.codec.decode_step_batch(payload, header)
         except DecodeError as error:
             self.drops.add(error.reason)
             return 0

@@ -13,7 +13,9 @@ from pathlib import Path
 import atheris
 import numpy as np
 
-with atheris.instrument_imports(include=["distpatrol.transport.codec"], exclude=["distpatrol.transport.checks"]):  # numba compiles checks
+with atheris.instrument_imports(
+    include=["distpatrol.transport.codec"], exclude=["distpatrol.transport.checks", "distpatrol.transport.skim"],
+):  # numba compiles those two
     from distpatrol.transport.codec import Codec, DecodeError, Limits
 
 from distpatrol.types import Sample, SampleInfo, StepBatch, StepState, WeightsMsg

@@ -47,23 +47,35 @@ def canonical_step_fault(data, template, pieces, spans, height, width, max_lakes
     fault = _cells_fault_at(data, spans[SPAN_POSITIONS], spans[SPAN_TRAIL], height, width)
     if fault == OK and not _distinct_below_at(data, spans[SPAN_LAKES], max_lakes):
         fault = LAKES
-    if fault == OK:
-        for i in range(spans[SPAN_ACTIONS, 0], spans[SPAN_ACTIONS, 1]):
-            if 7 < data[i] < 255:  # int8 -1..7: bytes 0..7 and 255
-                fault = ACTIONS
-                break
+    if fault == OK and not _actions_within_at(data, spans[SPAN_ACTIONS]):
+        fault = ACTIONS
     if not _bools(data, spans[SPAN_FIRST]):
         return fault if fault != OK else FIRST_BOOL
-    if fault == OK:
-        for i in range(spans[SPAN_REWARDS, 0], spans[SPAN_REWARDS, 1], 4):  # float32: exponent bits all ones
-            if data[i + 3] & 0x7F == 0x7F and data[i + 2] & 0x80:
-                fault = REWARDS
-                break
+    if fault == OK and not _finite_f4_at(data, spans[SPAN_REWARDS]):
+        fault = REWARDS
     if not _bools(data, spans[SPAN_TERMINATED]):
         return fault if fault != OK else TERMINATED_BOOL
     if not _bools(data, spans[SPAN_VALID]):
         return fault if fault != OK else VALID_BOOL
     return fault
+
+
+@numba.njit(cache=True, nogil=True)
+def _actions_within_at(data, span):  # pragma: no cover - compiled
+    """Whether the int8 actions in data[span] are in -1..7 (bytes 0..7 and 255)."""
+    for i in range(span[0], span[1]):
+        if 7 < data[i] < 255:
+            return False
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
+def _finite_f4_at(data, span):  # pragma: no cover - compiled
+    """Whether no little-endian float32 in data[span] is NaN or infinite (exponent bits all ones)."""
+    for i in range(span[0], span[1], 4):
+        if data[i + 3] & 0x7F == 0x7F and data[i + 2] & 0x80:
+            return False
+    return True
 
 
 @numba.njit(cache=True, nogil=True)

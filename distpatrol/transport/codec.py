@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import msgpack
 import numpy as np
 
-from distpatrol.transport import checks
+from distpatrol.transport import checks, skim
 from distpatrol.transport.keys import NETS
 from distpatrol.types import Sample, SampleInfo, StepBatch, StepState, WeightsMsg
 
@@ -185,6 +185,8 @@ class Codec:
         }
         self._rows: dict[int, _Rows] = {}
         self._layouts: dict[int, _StepLayout] = {}
+        self._skim_spec = _skim_spec(self._rows_of(1))
+        """The arrays' dtype strings, shapes (past the rows), ranks and item sizes, for skim.judge."""
 
     def warm_up(self) -> None:
         """Load the decoders' compiled checks now, so that the first message served does not wait for them.
@@ -211,11 +213,14 @@ class Codec:
             agent=zeros, action=zeros, reward=floats, discount=floats, version=zeros,
         )
         codec.decode_step_batch(codec.encode_step_batch(batch))
-        codec._unpack_step_batch(codec.encode_step_batch(batch))  # as a message in another key order is read
-        try:
-            codec.decode_step_batch(codec.encode_step_batch(dataclasses.replace(batch, valid=np.ones((1, 2), bool))))
-        except DecodeError:
-            pass
+        codec._read_step_batch(codec.encode_step_batch(batch))  # as a message in another key order is read...
+        codec._unpack_step_batch(codec.encode_step_batch(batch))  # ...and one that skim leaves to msgpack
+        wrong = codec.encode_step_batch(dataclasses.replace(batch, valid=np.ones((1, 2), bool)))
+        for decode in (codec.decode_step_batch, codec._unpack_step_batch):  # skimmed, and through msgpack
+            try:
+                decode(wrong)
+            except DecodeError:
+                pass
         codec.decode_sample(codec.encode_sample(sample, request_id=0))
         codec.decode_priorities(codec.encode_priorities(zeros, zeros, np.ones(1)))
         codec.decode_credits(codec.encode_credits(0, zeros))
@@ -243,21 +248,22 @@ class Codec:
             valid=_wire("valid", batch.valid, _BOOL),
         )
 
-    def decode_step_batch(self, data: bytes) -> StepBatch:
+    def decode_step_batch(self, data: bytes, ints: tuple[int, int, int] | None = None) -> StepBatch:
         """A StepBatch of 1..max_lakes distinct lakes in [0, max_lakes), or DecodeError.
 
         A message in the canonical layout (what `encode_step_batch` writes) is read in place
-        (`_StepLayout.read`); any other goes through msgpack and the checks field by field, which
-        also name the fault of a message that the in-place read refused.
+        (`_StepLayout.read`; `ints`: what `peek_step_ints` read of it already); any other is
+        skimmed (`skim`), or goes through msgpack and the checks field by field, which all name
+        the fault of a message as the msgpack path does.
         """
         lim = self.limits
         if type(data) is bytes and len(data) <= lim.max_message_bytes:
             rows = _peek_rows(data)
             if rows is not None and 1 <= rows <= lim.max_lakes:
-                batch = self._step_layout(rows).read(data, self)
+                batch = self._step_layout(rows).read(data, self, ints)
                 if batch is not None:
                     return batch
-        return self._unpack_step_batch(data)
+        return self._read_step_batch(data)
 
     def peek_step_ints(self, data: bytes) -> tuple[int, int, int] | None:
         """(worker, seq, version) of a StepBatch in the canonical layout, read without decoding it; None for any other.
@@ -270,8 +276,17 @@ class Codec:
                 return _read_ints(data, self._step_layout(rows).end)
         return None
 
+    def _read_step_batch(self, data: bytes) -> StepBatch:
+        """`decode_step_batch` for a message in any key order (and every refused one): skimmed, else through msgpack."""
+        _refuse_unparsed(data, self.limits.max_message_bytes)
+        if type(data) is bytes:
+            batch = self._skim_step_batch(data)
+            if batch is not None:
+                return batch
+        return self._unpack_step_batch(data)
+
     def _unpack_step_batch(self, data: bytes) -> StepBatch:
-        """`decode_step_batch` through msgpack, for a message in any key order (and every refused one)."""
+        """`decode_step_batch` through msgpack, the reference that `_skim_step_batch` and the in-place read follow."""
         lim = self.limits
         msg = _unpack(data, "step_batch", _STEP_KEYS, lim.max_message_bytes)
         worker, seq, version = _int(msg, "worker"), _int(msg, "seq"), _int(msg, "version")
@@ -295,6 +310,54 @@ class Codec:
             self._check_step_values(state, lakes, actions, rewards)  # raises the fault's DecodeError
         # Positional (quicker): the round-trip tests pin StepBatch's field order.
         return StepBatch(worker, seq, version, lakes, first, state, actions, rewards, terminated, valid)
+
+    def _skim_step_batch(self, data: bytes) -> StepBatch | None:
+        """The StepBatch as `skim` reads it straight from the bytes, None where it leaves the message to msgpack.
+
+        Raises:
+            DecodeError: the fault the msgpack path would find first, with its reason.
+        """
+        lim = self.limits
+        view = _ndarray((len(data),), _U8, data)
+        code, which, info = skim.read(view, lim.max_message_bytes, *_SKIM_NAMES, _SKIM_KIND, *self._skim_spec,
+                                      SCHEMA_VERSION, lim.height, lim.width, lim.max_lakes)
+        if code == skim.FALLBACK:
+            return None
+        if code != checks.OK:
+            raise self._skim_fault(code, which)
+        layout = self._step_layout(which)
+        arrays = []
+        for f, spec in enumerate(layout.fields):
+            array = np.ndarray(spec.shape, spec.dtype, data, skim.array_at(info, f))
+            if not array.flags.aligned:  # as compiled code expects
+                array = array.copy()
+                array.flags.writeable = False
+            arrays.append(array)
+        lakes, first, idleness, estimate, positions, active, trail, actions, rewards, terminated, valid = arrays
+        worker, seq, version = map(int, skim.ints(view, info))
+        state = StepState(idleness, estimate, positions, active, trail)
+        return StepBatch(worker, seq, version, lakes, first, state, actions, rewards, terminated, valid)
+
+    def _skim_fault(self, code: int, which: int) -> DecodeError:
+        """The DecodeError of a skim.judge code, for field `which` (skim.FIELDS, or the ints' 0..2)."""
+        if code < skim.FALLBACK:
+            return self._step_fault(code)
+        if code == skim.MALFORMED and which == -1:
+            return DecodeError("malformed", "not msgpack, cut short, over a length limit or with a key neither str nor bin")
+        if code == skim.VERSION:
+            return DecodeError("version", f"schema version: expected {SCHEMA_VERSION}")
+        if code == skim.KIND:
+            return DecodeError("kind", "message kind: expected 'step_batch'")
+        if code == skim.INT_VALUE:
+            return DecodeError("value", f"{('worker', 'seq', 'version')[which]}: expected an int in [0, {_INT64_MAX}]")
+        name = skim.FIELDS[which] if which >= 0 else ("step_batch", "state")[-1 - which]
+        if code == skim.KEYS:
+            expected = {"step_batch": _STEP_KEYS, "state": _STATE_KEYS}.get(name, _ARRAY_KEYS)
+            return DecodeError("keys", f"{name}: expected exactly the keys {sorted(expected)}")
+        if code == skim.BOOL_VALUE:
+            return _bad_bools(name)
+        reason = {skim.DTYPE: "dtype", skim.SHAPE: "shape", skim.MALFORMED: "malformed"}[code]
+        return DecodeError(reason, f"{name}: not a map of raw bytes of the expected dtype and shape")
 
     def _check_step_values(self, state: StepState, lakes, actions, rewards) -> None:
         """Check, in field order, the values of a StepBatch's cells and of its arrays decoded so far (not None)."""
@@ -615,8 +678,8 @@ class _StepLayout:
             out += (const, array.data if array.flags.c_contiguous else array.tobytes())
         return out
 
-    def read(self, data: bytes, codec: Codec) -> StepBatch | None:
-        """The StepBatch in `data`, or None when `data` is not in this layout.
+    def read(self, data: bytes, codec: Codec, ints: tuple[int, int, int] | None = None) -> StepBatch | None:
+        """The StepBatch in `data`, or None when `data` is not in this layout (`ints`: its ints, when read already).
 
         Raises:
             DecodeError: a value fault, with the reason and detail the msgpack path would give.
@@ -630,7 +693,7 @@ class _StepLayout:
             return None
         if fault == checks.TRUNCATED:  # a prefix of this layout: msgpack would find it incomplete
             raise DecodeError("malformed", f"cut short: {len(data)} bytes, a StepBatch of this layout has {self.end}+")
-        ints = _read_ints(data, self.end)
+        ints = ints or _read_ints(data, self.end)
         if ints is None:  # the ints are checked first on the msgpack path
             return None
         if fault != checks.OK:
@@ -809,6 +872,12 @@ def _wire_array(name: str, values, dtype: np.dtype) -> np.ndarray:
 
 def _unpack(data: bytes, kind: str, keys: frozenset, max_bytes: int) -> dict:
     """The top-level map of a `kind` message with exactly `keys`, after the size, version and kind checks."""
+    _refuse_unparsed(data, max_bytes)
+    return _parse(data, kind, keys, max_bytes)
+
+
+def _refuse_unparsed(data: bytes, max_bytes: int) -> None:
+    """Refuse, before any parse, a message over the size limit, not a map, or with a version or kind not ours."""
     if len(data) > max_bytes:
         raise DecodeError("oversized", f"{len(data)} bytes > {max_bytes}")
     if not data or not (0x80 <= data[0] <= 0x8F or data[0] in (0xDE, 0xDF)):  # not a map: refused unparsed
@@ -820,6 +889,10 @@ def _unpack(data: bytes, kind: str, keys: frozenset, max_bytes: int) -> dict:
     if len(data) > _KIND_AT and data.startswith(_VERSION_AND_KIND_KEY, 1) and not _STR_TAG[data[_KIND_AT]]:
         # the kind next, as we write it, and what follows is no string: refused unparsed too
         raise DecodeError("kind", f"message kind: first byte 0x{data[_KIND_AT]:02x}, expected a string")
+
+
+def _parse(data: bytes, kind: str, keys: frozenset, max_bytes: int) -> dict:
+    """`_unpack` past `_refuse_unparsed`: the msgpack parse, then the version, kind and keys."""
     try:
         msg = msgpack.unpackb(data, max_bin_len=max_bytes, **_UNPACK_OPTIONS)
     except (ValueError, TypeError, msgpack.UnpackException) as exc:
@@ -901,3 +974,21 @@ def _nonnegative(array: np.ndarray, name: str) -> np.ndarray:
     if not checks.within(array, 0, _INT64_MAX):
         raise DecodeError("value", f"{name}: expected values >= 0")
     return array
+
+
+#: skim's key table, and the kind a StepBatch names.
+_SKIM_NAMES = skim.names_table()
+_SKIM_KIND = np.frombuffer(b"step_batch", dtype=_U8)
+
+
+def _skim_spec(fields: _Rows) -> tuple:
+    """(dtype strings, shapes, ranks, item sizes) of the arrays in skim.FIELDS order, from their maps at one row."""
+    specs = [fields.lakes, fields.first, *fields.states["state"], fields.actions, fields.rewards, fields.terminated,
+             fields.valid]
+    assert [spec.name for spec in specs] == list(skim.FIELDS) and {len(spec.dtype_str) for spec in specs} == {3}
+    dtypes = np.array([list(spec.dtype_str.encode()) for spec in specs], dtype=_U8)
+    shapes = np.zeros((len(specs), 4), dtype=np.int64)
+    for row, spec in enumerate(specs):
+        shapes[row, : len(spec.shape)] = spec.shape
+    ranks = np.array([len(spec.shape) for spec in specs], dtype=np.int64)
+    return dtypes, shapes, ranks, np.array([spec.dtype.itemsize for spec in specs], dtype=np.int64)

@@ -82,7 +82,7 @@ def test_a_replayed_or_misrouted_message_is_refused_on_its_header_without_decodi
     actor.step()
     decoded = []
     decode = service.codec.decode_step_batch
-    monkeypatch.setattr(service.codec, "decode_step_batch", lambda data: decoded.append(data) or decode(data))
+    monkeypatch.setattr(service.codec, "decode_step_batch", lambda data, ints=None: decoded.append(data) or decode(data, ints))
     LoopbackTransport(bus).publisher(keys.transitions(0)).put(sent[1])  # replayed
     LoopbackTransport(bus).publisher(keys.transitions(1)).put(sent[1])  # worker 0's batch on worker 1's key
     assert service.stats()["dropped"] == {"duplicate": 1, "worker": 1} and decoded == []

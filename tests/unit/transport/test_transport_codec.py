@@ -17,7 +17,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from distpatrol.transport import checks
+from distpatrol.transport import checks, skim
 from distpatrol.transport import codec as codec_module
 from distpatrol.transport.codec import REASONS, SCHEMA_VERSION, Codec, DecodeError, DropCounts, Limits
 from distpatrol.types import Sample, SampleInfo, StepBatch, StepState, WeightsMsg
@@ -533,9 +533,9 @@ def test_threads_encode_and_decode_at_once():
 
 
 def _kernels() -> dict:
-    """The checks the decoders call (the private ones are compiled into them)."""
+    """The checks and skim kernels the decoders call (the private ones are compiled into them)."""
     return {
-        name: value for name, value in vars(checks).items()
+        name: value for module in (checks, skim) for name, value in vars(module).items()
         if isinstance(value, numba.core.dispatcher.Dispatcher) and not name.startswith("_")
     }
 
@@ -543,7 +543,7 @@ def _kernels() -> dict:
 def test_warm_up_compiles_every_check_the_decoders_call():
     CODEC.warm_up()
     signatures = {name: list(kernel.signatures) for name, kernel in _kernels().items()}
-    assert len(signatures) == 7 and all(signatures.values())
+    assert len(signatures) == 9 and all(signatures.values())
     CODEC.decode_step_batch(CODEC.encode_step_batch(random_batch()))
     CODEC.decode_sample(CODEC.encode_sample(random_sample(), 1))
     CODEC.decode_priorities(CODEC.encode_priorities(np.arange(3), np.arange(3), np.ones(3)))
@@ -559,10 +559,10 @@ def test_compiled_checks_load_from_the_cache_in_a_fresh_process():
     CODEC.warm_up()  # compiles, and writes the cache, where this process is the first
     script = (
         "import json, numba\n"
-        "from distpatrol.transport import checks\n"
+        "from distpatrol.transport import checks, skim\n"
         "from distpatrol.transport.codec import Codec, Limits\n"
         "Codec(Limits(n_agents=2, height=3, width=4, trail_length=2)).warm_up()\n"
-        "kernels = [v for k, v in vars(checks).items() if isinstance(v, numba.core.dispatcher.Dispatcher) and k[0] != '_']\n"
+        "kernels = [v for m in (checks, skim) for k, v in vars(m).items() if isinstance(v, numba.core.dispatcher.Dispatcher) and k[0] != '_']\n"
         "print(json.dumps([[sum(k.stats.cache_hits.values()), sum(k.stats.cache_misses.values())] for k in kernels]))\n"
     )
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True)
@@ -719,3 +719,96 @@ def test_value_faults_are_refused_in_place_as_the_msgpack_path_refuses_them():
     data[CODEC._step_layout(5).record.fields["f1"][1]] = 2
     assert reason(CODEC.decode_step_batch, bytes(data)) == "value"
     _same_outcome(bytes(data))
+
+
+# ---------------------------------------------------------------------------------------------- skim
+_VALUES = st.recursive(
+    st.one_of(st.none(), st.booleans(), st.integers(-(2**64), 2**64 - 1), st.floats(allow_nan=True),
+              st.text(alphabet="<|>abcdefgisuv0123456789", max_size=70), st.binary(max_size=40)),
+    lambda inner: st.one_of(st.lists(inner, max_size=10), st.dictionaries(st.sampled_from("bdsvk"), inner, max_size=4)),
+    max_leaves=8,
+)
+
+
+def _shuffled(value, rng):
+    """`value` with the entries of every map, at every depth, in a random order."""
+    if isinstance(value, dict):
+        items = [(k, _shuffled(v, rng)) for k, v in value.items()]
+        return dict(items[i] for i in rng.permutation(len(items)))
+    return value
+
+
+@settings(max_examples=600, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    seed=st.integers(0, 2**32 - 1), rows=st.integers(1, 8),
+    edits=st.lists(st.tuples(
+        st.sampled_from(["top", "state", "lakes", "first", "actions", "rewards", "terminated", "valid", "idleness",
+                         "estimate", "positions", "active", "trail"]),
+        st.sampled_from(["b", "d", "s", "whole", "pop", "extra", "int", "bools", "rows"]),
+        _VALUES,
+    ), max_size=3),
+)
+def test_skimmed_step_batches_in_any_key_order_get_the_msgpack_paths_outcome(seed, rows, edits):
+    rng = np.random.default_rng(seed)
+    msg = msgpack.unpackb(CODEC.encode_step_batch(random_batch(seed=seed % 97, rows=rows)))
+    for where, what, value in edits:
+        if where == "top":
+            key = ["v", "k", "worker", "seq", "version"][rng.integers(5)]
+            if what == "pop":
+                msg.pop(key, None)
+            elif what == "extra":
+                msg[str(value)[:8]] = value
+            else:
+                msg[key] = value if what == "whole" else int(rng.integers(-3, 3)) * 2**62
+            continue
+        target = msg if where == "state" else (msg["state"] if where in STATE_FIELDS else msg)
+        if where == "state" or not isinstance(target, dict) or where not in target or not isinstance(target[where], dict):
+            if where == "state":
+                msg["state"] = value if what == "whole" else msg["state"]
+            continue
+        array = target[where]
+        if what == "pop":
+            array.pop(["b", "d", "s"][rng.integers(3)], None)
+        elif what == "extra":
+            array[["x", "bb", 1][rng.integers(3)]] = value
+        elif what == "whole":
+            target[where] = value
+        elif what == "bools" and "b" in array and isinstance(array["b"], bytes) and array["b"]:
+            data = bytearray(array["b"])
+            data[rng.integers(len(data))] = int(rng.integers(0, 256))
+            array["b"] = bytes(data)
+        elif what == "rows" and isinstance(array.get("s"), list) and array["s"]:
+            array["s"][0] += int(rng.integers(-2, 3))
+        elif what in ("b", "d", "s"):
+            array[what] = value
+    try:
+        data = msgpack.packb(_shuffled(msg, rng), use_bin_type=True)
+    except (TypeError, ValueError, OverflowError):
+        return
+    _same_outcome(data)
+
+
+STATE_FIELDS = ("idleness", "estimate", "positions", "active", "trail")
+
+
+def test_skim_reads_messages_in_other_key_orders_and_refuses_their_faults_without_msgpack(monkeypatch):
+    rng = np.random.default_rng(3)
+    batch = random_batch()
+    wrong_dtype = msgpack.unpackb(CODEC.encode_step_batch(batch))
+    wrong_dtype["rewards"]["d"] = "<f8"
+    messages = [msgpack.packb(_shuffled(msgpack.unpackb(CODEC.encode_step_batch(batch)), rng)) for _ in range(5)]
+    monkeypatch.setattr(codec_module, "_parse", None)  # any msgpack parse of a StepBatch would now fail
+    for data in messages:
+        assert_same(batch, CODEC.decode_step_batch(data))
+    assert reason(CODEC.decode_step_batch, msgpack.packb(_shuffled(wrong_dtype, rng))) == "dtype"
+    wrong_shape = dataclasses.replace(batch, actions=np.zeros((5, N + 1), np.int8))
+    assert reason(CODEC.decode_step_batch, CODEC.encode_step_batch(wrong_shape)) == "shape"
+
+
+def test_skim_leaves_what_it_does_not_model_to_msgpack():
+    msg = msgpack.unpackb(CODEC.encode_step_batch(random_batch()))
+    msg["rewards"]["x"] = msgpack.ExtType(5, b"")
+    with_ext = msgpack.packb(msg)
+    assert CODEC._skim_step_batch(with_ext) is None
+    assert reason(CODEC.decode_step_batch, with_ext) == "keys"  # msgpack reads it: an unexpected key
+    _same_outcome(with_ext)
