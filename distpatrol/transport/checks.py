@@ -32,15 +32,10 @@ def canonical_step_fault(data, template, pieces, spans, height, width, max_lakes
     reading past `data`), else the field-by-field order's first fault: the state's active bools; then
     the cells, lakes and actions before first's bools; the rewards before terminated's and valid's.
     """
-    n = len(data)
-    for p in range(pieces.shape[0]):
-        at, start, stop = pieces[p, 0], pieces[p, 1], pieces[p, 2]
-        for j in range(stop - start):
-            if at + j >= n:
-                return TRUNCATED
-            if data[at + j] != template[start + j]:
-                return NOT_CANONICAL
-    if spans[SPAN_VALID, 1] > n:
+    fault = _consts_fault(data, template, pieces)
+    if fault != OK:
+        return fault
+    if spans[SPAN_VALID, 1] > len(data):
         return TRUNCATED
     if not _bools(data, spans[SPAN_ACTIVE]):
         return ACTIVE_BOOL
@@ -58,6 +53,57 @@ def canonical_step_fault(data, template, pieces, spans, height, width, max_lakes
     if not _bools(data, spans[SPAN_VALID]):
         return fault if fault != OK else VALID_BOOL
     return fault
+
+
+@numba.njit(cache=True, nogil=True)
+def canonical_priorities_fault(data, template, pieces, spans):  # pragma: no cover - compiled
+    """canonical_step_fault for a priority update (spans: index, generation, priorities): NOT_CANONICAL, TRUNCATED,
+    else the msgpack path's first fault: INDEX (one below 0), NON_FINITE or NEGATIVE priorities, GENERATION."""
+    fault = _consts_fault(data, template, pieces)
+    if fault != OK:
+        return fault
+    if spans[2, 1] > len(data):
+        return TRUNCATED
+    if not _nonnegative_i8_at(data, spans[0]):
+        return INDEX
+    negative = False
+    for i in range(spans[2, 0], spans[2, 1], 8):  # float64: exponent bits all ones, or the sign of a non-zero
+        if data[i + 7] & 0x7F == 0x7F and data[i + 6] & 0xF0 == 0xF0:
+            return NON_FINITE
+        if data[i + 7] & 0x80:
+            magnitude = data[i + 7] & 0x7F
+            for b in range(7):
+                magnitude |= data[i + b]
+            negative = negative or magnitude != 0
+    if negative:
+        return NEGATIVE
+    if not _nonnegative_i8_at(data, spans[1]):
+        return GENERATION
+    return OK
+
+
+@numba.njit(cache=True, nogil=True)
+def _consts_fault(data, template, pieces):  # pragma: no cover - compiled
+    """OK where data holds the constant pieces (rows: offset in data, start, stop in template), NOT_CANONICAL where a
+    byte differs, TRUNCATED where data ends inside them (never reading past it)."""
+    n = len(data)
+    for p in range(pieces.shape[0]):
+        at, start, stop = pieces[p, 0], pieces[p, 1], pieces[p, 2]
+        for j in range(stop - start):
+            if at + j >= n:
+                return TRUNCATED
+            if data[at + j] != template[start + j]:
+                return NOT_CANONICAL
+    return OK
+
+
+@numba.njit(cache=True, nogil=True)
+def _nonnegative_i8_at(data, span):  # pragma: no cover - compiled
+    """Whether no little-endian int64 in data[span] is negative (its top bit set)."""
+    for i in range(span[0] + 7, span[1], 8):
+        if data[i] & 0x80:
+            return False
+    return True
 
 
 @numba.njit(cache=True, nogil=True)
@@ -157,8 +203,9 @@ def cells_fault(positions, trail, height, width):  # pragma: no cover - compiled
     return OK
 
 
-#: What priorities_fault returns beside OK: a NaN or infinite priority, or (all finite) a negative one.
-NON_FINITE, NEGATIVE = 1, 2
+#: What priorities_fault returns beside OK: a NaN or infinite priority, or (all finite) a negative one;
+#: canonical_priorities_fault's also: a negative index or generation.
+NON_FINITE, NEGATIVE, INDEX, GENERATION = 1, 2, 3, 4
 
 
 @numba.njit(cache=True, nogil=True)

@@ -185,6 +185,7 @@ class Codec:
         }
         self._rows: dict[int, _Rows] = {}
         self._layouts: dict[int, _StepLayout] = {}
+        self._priority_layouts: dict[int, _PriorityLayout] = {}
         self._skim_spec = _skim_spec(self._rows_of(1))
         """The arrays' dtype strings, shapes (past the rows), ranks and item sizes, for skim.judge."""
 
@@ -222,7 +223,9 @@ class Codec:
             except DecodeError:
                 pass
         codec.decode_sample(codec.encode_sample(sample, request_id=0))
-        codec.decode_priorities(codec.encode_priorities(zeros, zeros, np.ones(1)))
+        update = codec.encode_priorities(zeros, zeros, np.ones(1))
+        codec.decode_priorities(update)  # in place...
+        codec._unpack_priorities(update)  # ...and through msgpack
         codec.decode_credits(codec.encode_credits(0, zeros))
 
     # ------------------------------------------------------------------ step batches
@@ -442,14 +445,30 @@ class Codec:
 
     # ------------------------------------------------------------------ priorities
     def encode_priorities(self, index: np.ndarray, generation: np.ndarray, priorities: np.ndarray) -> bytes:
-        """New priorities of the slots `index` sampled at `generation`."""
+        """New priorities of the slots `index` sampled at `generation`, in the canonical layout where they fit one."""
+        rows = len(index)
+        if 1 <= rows <= self.limits.max_sample:
+            pieces = self._priority_layout(rows).pieces((index, generation, priorities))
+            if pieces is not None:
+                return b"".join(pieces)
         return _pack(
             "priorities", index=_wire("index", index, _I64), generation=_wire("generation", generation, _I64),
             priorities=_wire("priorities", priorities, _F64),
         )
 
     def decode_priorities(self, data: bytes) -> Priorities:
-        """1..max_sample slots with finite priorities >= 0, or DecodeError."""
+        """1..max_sample slots with finite priorities >= 0, or DecodeError (read in place in the canonical layout)."""
+        lim = self.limits
+        if type(data) is bytes and len(data) <= lim.max_message_bytes:
+            rows = _peek_rows(data, _PRIORITY_HEAD, _PRIORITY_ROWS_AT)
+            if rows is not None and 1 <= rows <= lim.max_sample:
+                update = self._priority_layout(rows).read(data)
+                if update is not None:
+                    return update
+        return self._unpack_priorities(data)
+
+    def _unpack_priorities(self, data: bytes) -> Priorities:
+        """`decode_priorities` through msgpack, the reference that the in-place read follows."""
         lim = self.limits
         msg = _unpack(data, "priorities", _PRIORITY_KEYS, lim.max_message_bytes)
         rows = _row_count(msg["index"], "index", _I64, (), lim.max_sample)
@@ -570,6 +589,16 @@ class Codec:
                 self._layouts[rows] = layout
         return layout
 
+    def _priority_layout(self, rows: int) -> _PriorityLayout:
+        """The canonical layout of priority updates of `rows` slots (cached like `_rows_of`)."""
+        layout = self._priority_layouts.get(rows)
+        if layout is None:
+            fields = self._rows_of(rows)
+            layout = _PriorityLayout(fields.index, fields.generation, fields.priorities)
+            if len(self._priority_layouts) < _CACHED_ROW_COUNTS:
+                self._priority_layouts[rows] = layout
+        return layout
+
     def _rows_of(self, rows: int) -> _Rows:
         """The expected array maps of messages with `rows` rows (cached for a few row counts)."""
         fields = self._rows.get(rows)
@@ -621,24 +650,25 @@ class _Rows:
         self.priorities = _Field("priorities", _F64, (rows,))
 
 
-class _StepLayout:
-    """The bytes of a StepBatch message of one row count as `encode_step_batch` writes them: constants around data.
+class _Layout:
+    """The bytes of a message of one row count as our encoders write it: constants around the arrays' data.
 
-    The top-level map holds the arrays in field order (the state's in a nested map), each as
-    `{"s": shape, "d": dtype, "b": data}`, then worker, seq and version. Every array's data thus
-    starts at an offset fixed by the row count, and so does each constant piece between them (keys,
-    dtypes, shapes, bin headers: a few hundred bytes). `read` compares those pieces and views the
-    arrays in place, with no msgpack pass over the data; the bytes are what msgpack would write for
-    the same map (a test pins that), so the generic decoder accepts them too.
+    After `head` (map header, version, kind), the top-level map holds the arrays in field order (a
+    StepBatch's state in a nested map), each as `{"s": shape, "d": dtype, "b": data}`, then (a
+    StepBatch's) worker, seq and version. Every array's data thus starts at an offset fixed by the
+    row count, and so does each constant piece between them (keys, dtypes, shapes, bin headers).
+    A layout's `read` compares those pieces and views the arrays in place, with no msgpack pass over
+    the data; the bytes are what msgpack would write for the same map (tests pin that), so the
+    generic decoder accepts them too.
     """
 
     __slots__ = ("fields", "consts", "end", "template", "const_table", "spans", "record", "arrays", "multibyte")
 
-    def __init__(self, *fields: _Field):
+    def __init__(self, head: bytes, fields: tuple[_Field, ...], span_names: tuple[str, ...]):
         self.fields = fields
         self.consts: list[tuple[bytes, int]] = []
         """(piece, offset) of the constant bytes before each array's data."""
-        holes, piece, at = [], bytearray(_STEP_HEAD), 0
+        holes, piece, at = [], bytearray(head), 0
         for spec in fields:
             key = spec.name.rsplit(".", 1)[-1]
             if spec.name == "state.idleness":
@@ -651,14 +681,14 @@ class _StepLayout:
             at += spec.nbytes
             piece = bytearray()
         self.end = at
-        """Where worker, seq and version start."""
+        """Where the arrays end (a StepBatch's worker, seq and version start)."""
         self.template = np.frombuffer(b"".join(const for const, _ in self.consts), dtype=_U8)
         starts = np.cumsum([0] + [len(const) for const, _ in self.consts])
         self.const_table = np.array([(at, start, stop) for (_, at), start, stop in zip(self.consts, starts, starts[1:])])
         """(offset in the message, start, stop in `template`) of each constant piece, for the compiled check."""
         span = {f.name: (hole, hole + f.nbytes) for f, hole in zip(fields, holes)}
-        self.spans = np.array([span[name] for name in _SPANS], dtype=np.int64)
-        """Where the checked arrays' bytes sit, in the rows checks.canonical_step_fault expects."""
+        self.spans = np.array([span[name] for name in span_names], dtype=np.int64)
+        """Where the checked arrays' bytes sit, in the rows the compiled check expects."""
         names = [f"f{i}" for i in range(len(fields))]
         self.record = np.dtype({
             "names": names, "formats": [(f.dtype, f.shape) for f in fields], "offsets": holes, "itemsize": at,
@@ -669,7 +699,7 @@ class _StepLayout:
         """The fields whose views may be unaligned."""
 
     def pieces(self, arrays) -> list | None:
-        """The message up to its ints, as pieces to join; None when an array's shape is not this layout's."""
+        """The message up to its ints (if any), as pieces to join; None when an array's shape is not this layout's."""
         out = []
         for (const, _), spec, values in zip(self.consts, self.fields, arrays):
             array = _wire_array(spec.name, values, spec.dtype)
@@ -677,6 +707,24 @@ class _StepLayout:
                 return None
             out += (const, array.data if array.flags.c_contiguous else array.tobytes())
         return out
+
+    def views(self, data: bytes) -> list[np.ndarray]:
+        """The arrays of `data` (in this layout), read-only; an unaligned multi-byte one copied, as compiled code expects."""
+        arrays = list(self.arrays(_ndarray((), self.record, data)))
+        for i in self.multibyte:
+            if not arrays[i].flags.aligned:  # no second signature of the compiled checks for unaligned views
+                arrays[i] = arrays[i].copy()
+                arrays[i].flags.writeable = False
+        return arrays
+
+
+class _StepLayout(_Layout):
+    """A StepBatch's `_Layout`: its arrays in field order, the state's in a nested map, then worker, seq and version."""
+
+    __slots__ = ()
+
+    def __init__(self, *fields: _Field):
+        super().__init__(_STEP_HEAD, fields, _SPANS)
 
     def read(self, data: bytes, codec: Codec, ints: tuple[int, int, int] | None = None) -> StepBatch | None:
         """The StepBatch in `data`, or None when `data` is not in this layout (`ints`: its ints, when read already).
@@ -698,20 +746,49 @@ class _StepLayout:
             return None
         if fault != checks.OK:
             raise codec._step_fault(fault)
-        arrays = list(self.arrays(_ndarray((), self.record, data)))
-        for i in self.multibyte:
-            if not arrays[i].flags.aligned:  # as compiled code expects: no second signature for unaligned views
-                arrays[i] = arrays[i].copy()
-                arrays[i].flags.writeable = False
+        arrays = self.views(data)
         lakes, first, idleness, estimate, positions, active, trail, actions, rewards, terminated, valid = arrays
         state = StepState(idleness, estimate, positions, active, trail)
         return StepBatch(*ints, lakes, first, state, actions, rewards, terminated, valid)
+
+
+class _PriorityLayout(_Layout):
+    """A priority update's `_Layout`: index, generation and priorities, and nothing after them."""
+
+    __slots__ = ()
+
+    def __init__(self, *fields: _Field):
+        super().__init__(_PRIORITY_HEAD, fields, tuple(f.name for f in fields))
+
+    def read(self, data: bytes) -> Priorities | None:
+        """The update in `data`, or None when `data` is not in this layout.
+
+        Raises:
+            DecodeError: a value fault, with the reason and detail the msgpack path would give.
+        """
+        fault = checks.canonical_priorities_fault(
+            _ndarray((len(data),), _U8, data), self.template, self.const_table, self.spans
+        )
+        if fault == checks.NOT_CANONICAL or (fault != checks.TRUNCATED and len(data) != self.end):
+            return None
+        if fault == checks.TRUNCATED:
+            raise DecodeError("malformed", f"cut short: {len(data)} bytes, a priority update of this layout has {self.end}")
+        if fault == checks.NON_FINITE:
+            raise _non_finite("priorities")
+        if fault != checks.OK:
+            raise DecodeError("value", f"{_PRIORITY_VALUE_FAULTS[fault]}: expected values >= 0")
+        return Priorities(*self.views(data))
 
 
 #: A StepBatch message's first bytes: a map of 12 entries, the schema version and the kind.
 _STEP_HEAD = b"\x8c" + b"".join(msgpack.packb(x) for x in ("v", SCHEMA_VERSION, "k", "step_batch"))
 #: Where the row count sits in a canonical StepBatch: in the first array's shape, [rows].
 _ROWS_AT = len(_STEP_HEAD) + len(msgpack.packb("lakes") + b"\x83" + msgpack.packb("s")) + 1
+#: A priority update's first bytes, and where its row count sits in the canonical layout.
+_PRIORITY_HEAD = b"\x85" + b"".join(msgpack.packb(x) for x in ("v", SCHEMA_VERSION, "k", "priorities"))
+_PRIORITY_ROWS_AT = len(_PRIORITY_HEAD) + len(msgpack.packb("index") + b"\x83" + msgpack.packb("s")) + 1
+#: The arrays named by canonical_priorities_fault's value codes (NON_FINITE aside).
+_PRIORITY_VALUE_FAULTS = {checks.INDEX: "index", checks.NEGATIVE: "priorities", checks.GENERATION: "generation"}
 #: The keys of the ints that end a canonical StepBatch.
 _INT_KEYS = tuple(msgpack.packb(key) for key in ("worker", "seq", "version"))
 #: Bytes after a msgpack unsigned-int tag.
@@ -749,20 +826,21 @@ def _non_finite(name: str) -> DecodeError:
     return DecodeError("non_finite", f"{name}: NaN or infinite values")
 
 
-def _peek_rows(data: bytes) -> int | None:
-    """The row count of a canonical StepBatch, read off its first array's shape; None where there is no such count.
+def _peek_rows(data: bytes, head: bytes = _STEP_HEAD, at: int = _ROWS_AT) -> int | None:
+    """The row count of a canonical message (a StepBatch by default), read off its first array's shape; None where
+    there is no such count.
 
     None also where the message does not start as one (another version or kind: refused sooner on the msgpack path).
     """
-    if len(data) < _ROWS_AT + 3 or data[_ROWS_AT - 1] != 0x91 or not data.startswith(_STEP_HEAD):  # a list of one
+    if len(data) < at + 3 or data[at - 1] != 0x91 or not data.startswith(head):  # a list of one
         return None
-    tag = data[_ROWS_AT]
+    tag = data[at]
     if tag < 0x80:
         return tag
     if tag == 0xCC:
-        return data[_ROWS_AT + 1]
+        return data[at + 1]
     if tag == 0xCD:
-        return int.from_bytes(data[_ROWS_AT + 1 : _ROWS_AT + 3], "big")
+        return int.from_bytes(data[at + 1 : at + 3], "big")
     return None
 
 

@@ -543,7 +543,7 @@ def _kernels() -> dict:
 def test_warm_up_compiles_every_check_the_decoders_call():
     CODEC.warm_up()
     signatures = {name: list(kernel.signatures) for name, kernel in _kernels().items()}
-    assert len(signatures) == 9 and all(signatures.values())
+    assert len(signatures) == 10 and all(signatures.values())
     CODEC.decode_step_batch(CODEC.encode_step_batch(random_batch()))
     CODEC.decode_sample(CODEC.encode_sample(random_sample(), 1))
     CODEC.decode_priorities(CODEC.encode_priorities(np.arange(3), np.arange(3), np.ones(3)))
@@ -812,3 +812,54 @@ def test_skim_leaves_what_it_does_not_model_to_msgpack():
     assert CODEC._skim_step_batch(with_ext) is None
     assert reason(CODEC.decode_step_batch, with_ext) == "keys"  # msgpack reads it: an unexpected key
     _same_outcome(with_ext)
+
+
+# ---------------------------------------------------------------------------------------------- priorities in place
+def _same_priorities(data: bytes) -> None:
+    """decode_priorities (in place where it can) and the msgpack path raise the same reason or agree."""
+    try:
+        expected = CODEC._unpack_priorities(data)
+    except DecodeError as error:
+        assert reason(CODEC.decode_priorities, data) == error.reason
+    else:
+        assert_same(expected, CODEC.decode_priorities(data))
+
+
+@pytest.mark.parametrize("rows", [1, 3, 32])
+def test_priorities_are_written_canonically_and_read_in_place(rows):
+    rng = np.random.default_rng(rows)
+    data = CODEC.encode_priorities(rng.integers(0, 99, rows), rng.integers(0, 9, rows), rng.random(rows))
+    assert msgpack.packb(msgpack.unpackb(data)) == data  # what msgpack writes for the same map
+    assert CODEC._priority_layout(rows).read(data) is not None
+    assert_same(CODEC._unpack_priorities(data), CODEC.decode_priorities(data))
+
+
+@pytest.mark.parametrize(("field", "value", "expected"), [
+    ("index", -1, "value"), ("generation", -5, "value"), ("priorities", -0.5, "value"), ("priorities", np.nan, "non_finite"),
+    ("priorities", -np.inf, "non_finite"), ("priorities", -0.0, None),
+])
+def test_priority_values_are_refused_in_place_as_the_msgpack_path_refuses_them(field, value, expected):
+    arrays = {"index": np.arange(4), "generation": np.zeros(4, np.int64), "priorities": np.ones(4)}
+    arrays[field] = arrays[field].astype(np.float64 if field == "priorities" else np.int64)
+    arrays[field][2] = value
+    data = CODEC.encode_priorities(arrays["index"], arrays["generation"], arrays["priorities"])
+    if expected is None:
+        assert CODEC.decode_priorities(data).priorities[2] == 0.0
+    else:
+        with pytest.raises(DecodeError) as info:
+            CODEC._priority_layout(4).read(data)  # refused in place, without msgpack
+        assert info.value.reason == expected
+    _same_priorities(data)
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    rows=st.integers(1, 32),
+    edits=st.lists(st.tuples(st.integers(0, 2**16), st.integers(0, 255), st.sampled_from(["set", "insert", "delete"])),
+                   min_size=1, max_size=3),
+    cut=st.one_of(st.none(), st.integers(0, 2**16)),
+)
+def test_mutated_priority_updates_get_the_msgpack_paths_outcome(rows, edits, cut):
+    rng = np.random.default_rng(rows)
+    data = CODEC.encode_priorities(rng.integers(0, 99, rows), rng.integers(0, 9, rows), rng.random(rows) - 0.1)
+    _same_priorities(mutate(data, edits, cut, None))
