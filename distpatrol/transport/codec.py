@@ -187,7 +187,7 @@ class Codec:
         self._layouts: dict[int, _StepLayout] = {}
         self._priority_layouts: dict[int, _PriorityLayout] = {}
         self._skim_spec = _skim_spec(self._rows_of(1))
-        """The arrays' dtype strings, shapes (past the rows), ranks and item sizes, for skim.judge."""
+        """The arrays' dtype strings, shapes (past the rows), ranks and item sizes, for skim.read."""
 
     def warm_up(self) -> None:
         """Load the decoders' compiled checks now, so that the first message served does not wait for them.
@@ -342,7 +342,7 @@ class Codec:
         return StepBatch(worker, seq, version, lakes, first, state, actions, rewards, terminated, valid)
 
     def _skim_fault(self, code: int, which: int) -> DecodeError:
-        """The DecodeError of a skim.judge code, for field `which` (skim.FIELDS, or the ints' 0..2)."""
+        """The DecodeError of a skim.read code, for field `which` (skim.FIELDS, or the ints' 0..2)."""
         if code < skim.FALLBACK:
             return self._step_fault(code)
         if code == skim.MALFORMED and which == -1:

@@ -1,6 +1,6 @@
 """Compiled reading of a StepBatch message in any key order: msgpack's grammar and limits, then our schema, from the bytes.
 
-`skim_step_batch` walks the message once without building objects and judges it as the msgpack path
+`read` walks the message once without building objects and judges it as the msgpack path
 (`Codec._unpack_step_batch`) would: the same first fault, in the same order, or where each array's
 bytes lie. Whatever it does not model exactly (an ext, a duplicate key, a non-ASCII string, deeper
 nesting than our messages have) it leaves to msgpack: FALLBACK.
@@ -13,18 +13,18 @@ import numpy as np
 
 from distpatrol.transport import checks
 
-#: Codes of skim_step_batch: its own, then checks' value codes (OK included) as they are.
+#: Codes of `read`: its own, then checks' value codes (OK included) as they are.
 FALLBACK, MALFORMED, VERSION, KIND, KEYS, INT_VALUE, DTYPE, SHAPE, BOOL_VALUE = range(100, 109)
 #: Top-level keys of a StepBatch, then the state's and an array map's, in this order (`NAMES` rows).
 TOP = ("v", "k", "worker", "seq", "version", "lakes", "first", "state", "actions", "rewards", "terminated", "valid")
 STATE = ("idleness", "estimate", "positions", "active", "trail")
 ARRAY = ("b", "d", "s")
-#: The arrays by the index skim_step_batch names them with: the canonical layout's field order.
+#: The arrays by the index `read` names them with: the canonical layout's field order.
 FIELDS = ("lakes", "first", "state.idleness", "state.estimate", "state.positions", "state.active", "state.trail",
           "actions", "rewards", "terminated", "valid")
 #: Where each field's value is found: its key's row in NAMES; and the field of each key row (-1: not an array).
 _FIELD_KEY = np.array([5, 6, 12, 13, 14, 15, 16, 8, 9, 10, 11], dtype=np.int64)
-_FIELD_OF = np.full(20, -1, dtype=np.int64)
+_FIELD_OF = np.full(len(TOP) + len(STATE) + len(ARRAY), -1, dtype=np.int64)
 _FIELD_OF[_FIELD_KEY] = np.arange(len(_FIELD_KEY))
 _V, _K, _WORKER, _SEQ, _VERSION, _STATE_KEY = 0, 1, 2, 3, 4, 7
 _N_TOP, _N_STATE = len(TOP), len(STATE)
@@ -36,8 +36,8 @@ MAX_STR, MAX_ARRAY, MAX_MAP, MAX_DEPTH, MAX_DIMS = 64, 8, 16, 16, 8
 #: Object kinds read by _head.
 _BAD, _UINT, _NEG, _NIL, _BOOL, _FLOAT, _STR, _BIN, _LIST, _MAP, _EXT = range(11)
 #: Columns of the per-field table: value kind; entries b, d, s found; unknown keys; b's kind, offset and length;
-#: d's kind, offset and length; s's kind, length, whether every entry is an int; then up to MAX_DIMS dims.
-(_F_KIND, _F_HAS_B, _F_HAS_D, _F_HAS_S, _F_OTHER, _B_KIND, B_AT, _B_LEN, _D_KIND, _D_AT, _D_LEN,
+#: d's kind, offset and length; s's kind, length, a bit per entry that is an int; then up to MAX_DIMS dims.
+(_F_KIND, _F_HAS_B, _F_HAS_D, _F_HAS_S, _F_OTHER, _B_KIND, _B_AT, _B_LEN, _D_KIND, _D_AT, _D_LEN,
  _S_KIND, _S_LEN, _S_INTS, _DIMS) = range(15)
 _COLUMNS = _DIMS + MAX_DIMS
 _INT64_MAX = np.uint64(2**63 - 1)
@@ -223,7 +223,7 @@ def _array_map(data, at, max_bin, names, lengths, row, stack):  # pragma: no cov
             row[_F_HAS_B + key - base] = 1
             kind, length, start = _head(data, at)
             if key == base:
-                row[_B_KIND], row[B_AT], row[_B_LEN] = kind, start, np.int64(length)
+                row[_B_KIND], row[_B_AT], row[_B_LEN] = kind, start, np.int64(length)
             elif key == base + 1:
                 row[_D_KIND], row[_D_AT], row[_D_LEN] = kind, start, np.int64(length)
             else:
@@ -355,7 +355,7 @@ def _array_fault(data, row, dtype, shape, ndim, itemsize, boolean, rows, max_row
     if row[_B_LEN] != count * itemsize:
         return SHAPE
     if boolean:
-        for j in range(row[B_AT], row[B_AT] + row[_B_LEN]):
+        for j in range(row[_B_AT], row[_B_AT] + row[_B_LEN]):
             if data[j] > 1:
                 return BOOL_VALUE
     return checks.OK
@@ -424,8 +424,8 @@ def _judge(data, info, unknown, kind, dtypes, shapes, ndims, itemsizes, version,
         return (code if code != checks.OK else SHAPE), _IDLENESS
     taken = np.zeros(len(_FIELD_KEY), np.bool_)
     spans = np.empty((len(_FIELD_KEY), 2), np.int64)
-    spans[:, 0] = table[:, B_AT]
-    spans[:, 1] = table[:, B_AT] + table[:, _B_LEN]
+    spans[:, 0] = table[:, _B_AT]
+    spans[:, 1] = table[:, _B_AT] + table[:, _B_LEN]
     for f in _TAKE_ORDER:
         boolean = f == _FIRST or f == _ACTIVE or f >= 9
         code = _array_fault(data, table[f], dtypes[f], shapes[f], ndims[f], itemsizes[f], boolean, rows, max_lakes)
@@ -464,4 +464,4 @@ def ints(data, info):  # pragma: no cover - compiled
 
 def array_at(info: np.ndarray, field: int) -> int:
     """Where the bytes of array `field` (FIELDS order) start in a judged message."""
-    return int(info[_N_TOP + _N_STATE + field * _COLUMNS + B_AT])
+    return int(info[_N_TOP + _N_STATE + field * _COLUMNS + _B_AT])
