@@ -226,14 +226,19 @@ def _poll(roles: RayRoles) -> dict:
 
 
 def _reload_learner(out: Path, roles: RayRoles, log: TextIO) -> None:
-    """Load the run's newest complete checkpoint into a restarted learner (its loop publishes the weights when it starts)."""
+    """Load the run's newest complete checkpoint into a restarted learner (its loop publishes the weights when it starts).
+
+    Either way its weights versions go on from the newest published before, so the workers take them.
+    """
+    last = roles.learner.last_stats or {}
+    published = last.get("version", 0)
     try:
         folder = latest_checkpoint(out)
     except FileNotFoundError:
-        print("[train] no checkpoint yet: the restarted learner starts from its initial weights", file=log)
+        roles.learner.call("continue_versions", published, last.get("vae_version", 0), timeout=600)
+        print(f"[train] no checkpoint yet: the restarted learner starts from its initial weights, as version "
+              f"{published + 1} on", file=log)
         return
-    last = roles.learner.last_stats or {}
-    published = last.get("version", 0)
     roles.learner.call("restore", str(folder), published, last.get("vae_version", 0), timeout=600)
     print(f"[train] learner restored from {folder}; its weights go out as version {published + 1} on", file=log)
 

@@ -16,7 +16,7 @@ from distpatrol.metrics.exporter import MetricsServer
 #: Role methods the driver may call, per role.
 CALLS = {
     "replay": ("stats", "snapshot", "restore", "set_ingest_delay"),
-    "learner": ("stats", "publish_weights", "set_episodes", "save", "restore", "take_loss", "update", "weights_digest"),
+    "learner": ("stats", "publish_weights", "set_episodes", "save", "restore", "continue_versions", "take_loss", "update", "weights_digest"),
     "worker": ("stats", "drain_episodes", "counters", "restore", "start", "step", "connect", "stop"),
 }
 

@@ -107,11 +107,21 @@ class LearnerActor:
         """
         with self.lock:
             counters = load_checkpoint(Path(folder), self.learner, self.vae)
-            self.learner.version = max(self.learner.version, int(min_version))
+            self._continue_versions(min_version, min_vae_version)
             if self.vae is not None:
-                self.vae.version = max(self.vae.version, int(min_vae_version))
                 self._vae_restored = self.vae.updates > 0
             return counters
+
+    def continue_versions(self, min_version: int, min_vae_version: int = 0) -> None:
+        """Number the weights on from the newest versions published before (a learner restarted with no checkpoint):
+        workers load only versions newer than theirs."""
+        with self.lock:
+            self._continue_versions(min_version, min_vae_version)
+
+    def _continue_versions(self, min_version: int, min_vae_version: int) -> None:
+        self.learner.version = max(self.learner.version, int(min_version))
+        if self.vae is not None:
+            self.vae.version = max(self.vae.version, int(min_vae_version))
 
     def workers_restored(self, vae_versions: list[int]) -> None:
         """The workers were restored whole, holding these VAE versions: the restored VAE goes out again only if one

@@ -112,6 +112,23 @@ def test_learner_trains_on_served_samples_and_workers_take_only_newer_weights(cf
     assert np.isfinite(learner.stats()["sample_age"])
 
 
+def test_a_learner_restarted_without_a_checkpoint_numbers_its_weights_on_and_the_workers_take_them(cfg, bus):
+    service, learner, (actor,) = _roles(cfg, bus)
+    for _ in range(3):
+        learner.publish_weights()
+    actor.start()
+    assert actor.worker.version == 3
+    applied = actor.weights_applied
+    restarted = make_learner_actor(cfg, LoopbackTransport(bus), prefetch=0, facts=env_facts(cfg))  # fresh: version 0
+    restarted.publish_weights()
+    actor.step()
+    assert actor.worker.version == 3  # an older version: ignored
+    restarted.continue_versions(3)  # what the driver does for a learner restarted with no checkpoint
+    restarted.publish_weights()
+    actor.step()
+    assert actor.worker.version == 4 and actor.weights_applied == applied + 1
+
+
 def _settled(read, timeout: float = 20.0, still_s: float = 0.5):
     """The value of `read()` once it stops changing for `still_s` (or at `timeout`)."""
     deadline, last = time.monotonic() + timeout, None
