@@ -222,6 +222,9 @@ def _poll(roles: RayRoles) -> dict:
             role.last_stats = role.try_call("stats", default=role.last_stats)
     stats = {"replay": roles.replay.last_stats, "learner": roles.learner.last_stats}
     stats["workers"] = [w.last_stats for w in roles.workers]
+    published = roles.learner.published  # a poll may already meet a restarted learner, at version 0
+    for key in ("version", "vae_version"):
+        published[key] = max(published.get(key, 0), (stats["learner"] or {}).get(key, 0))
     return stats
 
 
@@ -230,16 +233,15 @@ def _reload_learner(out: Path, roles: RayRoles, log: TextIO) -> None:
 
     Either way its weights versions go on from the newest published before, so the workers take them.
     """
-    last = roles.learner.last_stats or {}
-    published = last.get("version", 0)
+    published, vae_published = (roles.learner.published.get(key, 0) for key in ("version", "vae_version"))
     try:
         folder = latest_checkpoint(out)
     except FileNotFoundError:
-        roles.learner.call("continue_versions", published, last.get("vae_version", 0), timeout=600)
+        roles.learner.call("continue_versions", published, vae_published, timeout=600)
         print(f"[train] no checkpoint yet: the restarted learner starts from its initial weights, as version "
               f"{published + 1} on", file=log)
         return
-    roles.learner.call("restore", str(folder), published, last.get("vae_version", 0), timeout=600)
+    roles.learner.call("restore", str(folder), published, vae_published, timeout=600)
     print(f"[train] learner restored from {folder}; its weights go out as version {published + 1} on", file=log)
 
 

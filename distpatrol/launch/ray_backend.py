@@ -6,7 +6,7 @@ import json
 import os
 import secrets
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 # Ray reads this when it is imported: with it, every socket of an embedded Ray stays on 127.0.0.1
@@ -102,6 +102,8 @@ class RemoteRole:
     closed: bool = False
     last_stats: dict | None = None
     """Stats and counters taken just before `close` (a closed role answers no calls)."""
+    published: dict = field(default_factory=dict)
+    """A learner's newest weights versions seen ("version", "vae_version"): a restarted one numbers on from them."""
     saved_counters: dict | None = None
 
     def call(self, method: str, *args, timeout: float = 30.0):

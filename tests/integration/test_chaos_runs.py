@@ -51,13 +51,15 @@ def test_a_killed_replay_service_comes_back_from_its_snapshot_and_every_message_
     assert result["within_budgets"] and result["passed"], result
 
 
-def test_a_killed_learner_comes_back_from_its_checkpoint_and_the_workers_take_its_weights(tmp_path):
+def test_a_killed_learner_comes_back_the_workers_act_meanwhile_and_take_its_weights(tmp_path):
     # with the rate limiter on: the workers keep acting while the learner is gone
     cfg = smoke("train.checkpoint_every=200", "replay.samples_per_insert=1.0", "replay.error_buffer=64",
                 "replay.learner_timeout_s=1.0")
-    result = chaos_role_kill(cfg, tmp_path, role="learner", kill_at_s=10.0, after_s=18.0)
+    result = chaos_role_kill(cfg, tmp_path, role="learner", kill_at_s=10.0, after_s=24.0)
     updates = result["learner_updates"]
-    assert result["back_s"] is not None and updates["after_restart"] <= updates["before_kill"] < updates["at_end"], result
+    # no checkpoint yet (every 200 episodes): it starts over, and trains again
+    assert result["back_s"] is not None and updates["after_restart"] <= updates["before_kill"], result
+    assert updates["at_end"] > updates["after_restart"], result
     assert result["within_budgets"] and result["accounted_exactly"] and result["passed"], result
     rates = result["env_steps_per_s"]
     assert rates["while_down"] > 0.5 * rates["before_kill"] > 0, result
