@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
 import resource
 import time
 from collections import Counter
@@ -15,6 +16,7 @@ from distpatrol.bench.replay import POOL, _random_state, _stream
 from distpatrol.config.schema import ReplayConfig
 from distpatrol.replay.buffer import ReplayBuffer
 from distpatrol.replay.service import ReplayService
+from distpatrol.replay.snapshot import release_freed_memory
 from distpatrol.transport.codec import Codec, Limits
 from distpatrol.transport.keys import Keys
 from distpatrol.types import StepBatch
@@ -35,25 +37,28 @@ CHUNK = 500
 
 def chaos_hostile(
     *, hostile: int = 100_000, valid: int = 20_000, lakes: int = 16, n_agents: int = 4, height: int = 57,
-    width: int = 60, trail_length: int = 10, seed: int = 0,
+    width: int = 60, trail_length: int = 10, capacity: int = 200_000, seed: int = 0,
 ) -> dict:
-    """Feed a ReplayService `valid` StepBatches alone, then `valid` more mixed with `hostile` hostile messages.
+    """Feed a ReplayService `valid` StepBatches in each of three phases: alone, mixed with `hostile` hostile messages, and
+    mixed with as many empty messages.
 
-    Both phases run on one service (its buffer full and wrapped by the clean phase, so memory is
-    measured at steady state). A third phase mixes as many empty messages instead, the cheapest
-    refusal there is: its ratio (`floor_rate_ratio`) bounds what any refusal cost could reach. The hostile messages, of every kind in KINDS in turn, are spread
-    evenly between the mixed phase's valid ones. Only the ingest calls are timed; messages are
-    encoded chunk by chunk before each clock starts.
+    The service's buffer is first filled and wrapped (untimed), so that every phase runs at steady
+    state; then the phases take turns, CHUNK valid messages at a time (in a rotating order), so that
+    a drift of the machine falls on all three alike. The hostile messages, of every kind in KINDS in
+    turn, are spread evenly between the mixed phase's valid ones. The empty messages are the
+    cheapest refusal there is: their ratio (`floor_rate_ratio`) bounds what any refusal cost could
+    reach. Only the ingest calls are timed; messages are encoded chunk by chunk before each clock starts.
 
     Returns:
-        Rates of valid agent-transitions per second in each phase and their ratio, drops by reason
-        and by kind, crashes (exceptions other than a counted drop), whether every hostile message was
-        counted and no item but the valid ones reached the buffer, and the RSS growth.
+        Rates of valid agent-transitions per second in each phase and their ratios to the clean one,
+        drops by reason and by kind, crashes (exceptions other than a counted drop), whether every
+        hostile message was counted and no item but the valid ones reached the buffer, and the RSS
+        growth from the full buffer to the end (each measured between chunks).
     """
     limits = Limits(n_agents=n_agents, height=height, width=width, trail_length=trail_length, max_message_bytes=1 << 20)
     codec = Codec(limits)
     buffer = ReplayBuffer(
-        ReplayConfig(capacity=200_000, min_size=64), n_agents=n_agents, height=height, width=width,
+        ReplayConfig(capacity=capacity, min_size=64), n_agents=n_agents, height=height, width=width,
         trail_length=trail_length, gamma=0.99,
     )
     keys = Keys("chaos")
@@ -61,14 +66,24 @@ def chaos_hostile(
     rng = np.random.default_rng(seed)
     pool = [_random_state(rng, lakes, n_agents, height, width, trail_length) for _ in range(POOL)]
     stream = _stream(pool, rng, n_agents)
-    corpus = _Forger(codec, rng, lakes, n_agents, limits).messages(hostile)  # made first: in memory in both phases
-    clean = _feed(service, stream, valid, [])
-    drops_before = service.drops.total
-    inserted_before = buffer.inserted
-    mixed = _feed(service, stream, valid, corpus)
-    counted = service.drops.total - drops_before
-    inserted_after, dropped = buffer.inserted, dict(service.drops.counts)
-    floor = _feed(service, stream, valid, [("empty", keys.transitions(0), b"")] * hostile)
+    corpus = _Forger(codec, rng, lakes, n_agents, limits).messages(hostile)  # made first: in memory throughout
+    _feed(service, stream, math.ceil(capacity / (lakes * n_agents)) + CHUNK, [])  # the buffer filled and wrapped
+    steady_rss = _rss_bytes()
+    extras = {"clean": [], "mixed": corpus, "floor": [("empty", keys.transitions(0), b"")] * hostile}
+    phases = {name: Counter() for name in extras}
+    dropped = Counter()
+    for turn, done in enumerate(range(0, valid, CHUNK)):
+        count = min(CHUNK, valid - done)
+        for name in itertools.islice(itertools.cycle(extras), turn % 3, turn % 3 + 3):
+            share = extras[name][len(extras[name]) * done // valid : len(extras[name]) * (done + count) // valid]
+            drops_before, inserted_before = Counter(service.drops.counts), buffer.inserted
+            fed = _feed(service, stream, count, share)
+            fed["inserted"] = buffer.inserted - inserted_before
+            fed["dropped"] = service.drops.total - drops_before.total()
+            if name == "mixed":
+                dropped += Counter(service.drops.counts) - drops_before
+            phases[name] += fed
+    clean, mixed, floor = phases["clean"], phases["mixed"], phases["floor"]
     return {
         "bench": "chaos_hostile",
         "hostile_messages": hostile,
@@ -77,36 +92,40 @@ def chaos_hostile(
         "mixed_transitions_per_s": round(mixed["transitions"] / mixed["seconds"], 1),
         "valid_rate_ratio": _ratio(clean, mixed),
         "floor_rate_ratio": _ratio(clean, floor),
-        "rejected": counted,
-        "all_rejected_and_counted": counted == hostile,
-        "crashes": mixed["crashes"] + clean["crashes"],
+        "rejected": mixed["dropped"],
+        "all_rejected_and_counted": mixed["dropped"] == hostile and clean["dropped"] == 0,
+        "crashes": sum(phase["crashes"] for phase in phases.values()),
         "valid_inserted": mixed["transitions"],
-        "only_valid_items_in_buffer": inserted_after - inserted_before == mixed["transitions"],
-        "dropped_by_reason": dropped,
+        "valid_expected": mixed["expected"],
+        "only_valid_items_in_buffer": mixed["inserted"] == mixed["transitions"],
+        "dropped_by_reason": dict(dropped),
         "hostile_by_kind": dict(Counter(kind for kind, _, _ in corpus)),
-        "rss_growth_mib": round((mixed["peak_rss"] - clean["peak_rss"]) / 2**20, 1),
+        "rss_growth_mib": round((_rss_bytes() - steady_rss) / 2**20, 1),
         "message_bytes": clean["bytes"] // max(clean["messages"], 1),
         "lakes": lakes,
         "n_agents": n_agents,
     }
 
 
-def _ratio(clean: dict, mixed: dict) -> float:
+def _ratio(clean: Counter, other: Counter) -> float:
     """Valid agent-transitions per second of a mixed phase over the clean phase's."""
-    return round(clean["seconds"] / mixed["seconds"] * mixed["transitions"] / clean["transitions"], 3)
+    return round(clean["seconds"] / other["seconds"] * other["transitions"] / clean["transitions"], 3)
 
 
-def _feed(service: ReplayService, batches: Iterator[StepBatch], valid: int, corpus: list) -> dict:
+def _feed(service: ReplayService, batches: Iterator[StepBatch], valid: int, corpus: list) -> Counter:
     """Ingest `valid` batches with the corpus spread evenly between them, timing the ingest calls only.
 
     The batches are encoded CHUNK at a time, before each chunk's clock starts; `corpus` holds
     (kind, key or "priorities", bytes). Exceptions other than the service's counted drops are crashes.
+    `expected` counts the agent-transitions the valid batches complete (none at an episode's start).
     """
     codec, keys = service.codec, service.keys
-    out = {"seconds": 0.0, "transitions": 0, "messages": 0, "bytes": 0, "crashes": 0, "peak_rss": 0}
+    out = Counter(seconds=0.0)
     hostile = iter(corpus)
     fed = 0
-    while chunk := [codec.encode_step_batch(b) for b in itertools.islice(batches, min(CHUNK, valid - out["messages"]))]:
+    while batches_now := list(itertools.islice(batches, min(CHUNK, valid - out["messages"]))):
+        chunk = [codec.encode_step_batch(b) for b in batches_now]
+        out["expected"] += sum(0 if b.first.all() else int(b.valid.sum()) for b in batches_now)
         share = len(corpus) * (out["messages"] + len(chunk)) // valid - fed
         bad = [(target, data) for _, target, data in itertools.islice(hostile, share)]
         fed += len(bad)
@@ -124,7 +143,6 @@ def _feed(service: ReplayService, batches: Iterator[StepBatch], valid: int, corp
             except Exception:  # noqa: BLE001 - a crash of the receiver is what this counts
                 out["crashes"] += 1
         out["seconds"] += time.perf_counter() - start
-        out["peak_rss"] = max(out["peak_rss"], _rss_bytes())
         out["messages"] += len(chunk)
         out["bytes"] += sum(map(len, chunk))
     return out
@@ -199,7 +217,11 @@ def _replace_once(data: bytes, old: bytes, new: bytes) -> bytes:
 
 
 def _rss_bytes() -> int:
-    """Resident set size of this process now (Linux /proc), else the peak."""
+    """Resident set size of this process now (Linux /proc), else the peak; the heap freed so far handed back first.
+
+    Without that, the encoded chunks that the C library keeps after they are freed would count as growth.
+    """
+    release_freed_memory()
     try:
         with open("/proc/self/statm") as f:
             return int(f.read().split()[1]) * resource.getpagesize()

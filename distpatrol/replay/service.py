@@ -18,6 +18,8 @@ from distpatrol.transport.keys import Keys
 
 #: The credits share while inserts are excused (no limit; a msgpack int).
 _UNLIMITED_SHARE = 2**62
+#: Transitions keys whose worker id a service keeps parsed (a flood of other keys is parsed each time).
+_KNOWN_KEYS = 1024
 
 
 class ReplayService:
@@ -72,6 +74,8 @@ class ReplayService:
         self.ingest_delay_s = 0.0
         """Seconds each ingest sleeps first: a slow consumer, for chaos scenarios (0: none)."""
         self.started = time.monotonic()
+        self._key_workers: dict[str, int] = {}
+        """The worker id of each transitions key seen (up to _KNOWN_KEYS of them)."""
 
     def attach(self, transport) -> None:
         """Subscribe to every worker's transitions and the priorities, and serve sample requests."""
@@ -114,14 +118,15 @@ class ReplayService:
         """Decode a transitions message and insert it; returns the agent-transitions inserted (0 when dropped)."""
         if self.ingest_delay_s:
             time.sleep(self.ingest_delay_s)
-        worker = self.keys.transitions_worker(key)
+        worker = self._key_workers.get(key)
+        if worker is None:
+            worker = self._worker_of(key)
         header = self.codec.peek_step_ints(payload)  # refused on its header first: no arrays decoded for it
         if header is not None and self._refused(worker, *header[:2]):
             return 0
-        try:
-            batch = self.codec.decode_step_batch(payload, header)
-        except DecodeError as error:
-            self.drops.add(error.reason)
+        batch = self.codec.read_step_batch(payload, header)  # a refusal returned, not raised: floods cost less
+        if type(batch) is DecodeError:
+            self.drops.add(batch.reason)
             return 0
         with self.lock:
             if self._refused(worker, batch.worker, batch.seq):
@@ -132,6 +137,13 @@ class ReplayService:
         if self.gated:
             self.changed.set()
         return inserted
+
+    def _worker_of(self, key: str) -> int | None:
+        """The worker id in a transitions key (None: not one), kept for the next message while there is room."""
+        worker = self.keys.transitions_worker(key)
+        if worker is not None and len(self._key_workers) < _KNOWN_KEYS:
+            self._key_workers[key] = worker
+        return worker
 
     def _refused(self, key_worker: int | None, worker: int, seq: int) -> bool:
         """Count and refuse a batch on another worker's key, or one whose sequence number was taken in already."""
@@ -164,10 +176,9 @@ class ReplayService:
 
     def apply_priorities(self, key: str, payload: bytes) -> int:
         """Write back new priorities of sampled slots still holding the same transitions; returns how many applied."""
-        try:
-            msg = self.codec.decode_priorities(payload)
-        except DecodeError as error:
-            self.drops.add(error.reason)
+        msg = self.codec.read_priorities(payload)
+        if type(msg) is DecodeError:
+            self.drops.add(msg.reason)
             return 0
         with self.lock:
             applied = self.buffer.update_priorities(msg.index, msg.generation, msg.priorities)

@@ -49,9 +49,11 @@ _VAE_EXAMPLE_KEYS = frozenset({"v", "k", "worker", "visited", "samples", "truth"
 class DecodeError(ValueError):
     """A message that must be dropped; `reason` is one of REASONS."""
 
-    def __init__(self, reason: str, detail: str):
-        super().__init__(f"{reason}: {detail}")
-        self.reason = reason
+    def __init__(self, reason: str, detail: str):  # no base __init__: made on every refusal, so kept cheap
+        self.reason, self.detail = reason, detail
+
+    def __str__(self) -> str:
+        return f"{self.reason}: {self.detail}"
 
 
 @dataclass(frozen=True)
@@ -252,7 +254,14 @@ class Codec:
         )
 
     def decode_step_batch(self, data: bytes, ints: tuple[int, int, int] | None = None) -> StepBatch:
-        """A StepBatch of 1..max_lakes distinct lakes in [0, max_lakes), or DecodeError.
+        """A StepBatch of 1..max_lakes distinct lakes in [0, max_lakes), or DecodeError (`read_step_batch`, raised)."""
+        batch = self.read_step_batch(data, ints)
+        if type(batch) is DecodeError:
+            raise batch
+        return batch
+
+    def read_step_batch(self, data: bytes, ints: tuple[int, int, int] | None = None) -> StepBatch | DecodeError:
+        """`decode_step_batch` for receivers: the DecodeError of a refused message is returned, not raised.
 
         A message in the canonical layout (what `encode_step_batch` writes) is read in place
         (`_StepLayout.read`; `ints`: what `peek_step_ints` read of it already); any other is
@@ -279,14 +288,19 @@ class Codec:
                 return _read_ints(data, self._step_layout(rows).end)
         return None
 
-    def _read_step_batch(self, data: bytes) -> StepBatch:
-        """`decode_step_batch` for a message in any key order (and every refused one): skimmed, else through msgpack."""
-        _refuse_unparsed(data, self.limits.max_message_bytes)
+    def _read_step_batch(self, data: bytes) -> StepBatch | DecodeError:
+        """`read_step_batch` for a message in any key order (and every refused one): skimmed, else through msgpack."""
+        error = _unparsed_fault(data, self.limits.max_message_bytes)
+        if error is not None:
+            return error
         if type(data) is bytes:
             batch = self._skim_step_batch(data)
             if batch is not None:
                 return batch
-        return self._unpack_step_batch(data)
+        try:
+            return self._unpack_step_batch(data)
+        except DecodeError as error:
+            return _detached(error)
 
     def _unpack_step_batch(self, data: bytes) -> StepBatch:
         """`decode_step_batch` through msgpack, the reference that `_skim_step_batch` and the in-place read follow."""
@@ -314,12 +328,9 @@ class Codec:
         # Positional (quicker): the round-trip tests pin StepBatch's field order.
         return StepBatch(worker, seq, version, lakes, first, state, actions, rewards, terminated, valid)
 
-    def _skim_step_batch(self, data: bytes) -> StepBatch | None:
-        """The StepBatch as `skim` reads it straight from the bytes, None where it leaves the message to msgpack.
-
-        Raises:
-            DecodeError: the fault the msgpack path would find first, with its reason.
-        """
+    def _skim_step_batch(self, data: bytes) -> StepBatch | DecodeError | None:
+        """The StepBatch as `skim` reads it straight from the bytes, None where it leaves the message to msgpack,
+        or the DecodeError of the fault the msgpack path would find first."""
         lim = self.limits
         view = _ndarray((len(data),), _U8, data)
         code, which, info = skim.read(view, lim.max_message_bytes, *_SKIM_NAMES, _SKIM_KIND, *self._skim_spec,
@@ -327,7 +338,7 @@ class Codec:
         if code == skim.FALLBACK:
             return None
         if code != checks.OK:
-            raise self._skim_fault(code, which)
+            return self._skim_fault(code, which)
         layout = self._step_layout(which)
         arrays = []
         for f, spec in enumerate(layout.fields):
@@ -457,7 +468,14 @@ class Codec:
         )
 
     def decode_priorities(self, data: bytes) -> Priorities:
-        """1..max_sample slots with finite priorities >= 0, or DecodeError (read in place in the canonical layout)."""
+        """1..max_sample slots with finite priorities >= 0, or DecodeError (`read_priorities`, raised)."""
+        update = self.read_priorities(data)
+        if type(update) is DecodeError:
+            raise update
+        return update
+
+    def read_priorities(self, data: bytes) -> Priorities | DecodeError:
+        """`decode_priorities` for receivers: the DecodeError returned, not raised (read in place in the canonical layout)."""
         lim = self.limits
         if type(data) is bytes and len(data) <= lim.max_message_bytes:
             rows = _peek_rows(data, _PRIORITY_HEAD, _PRIORITY_ROWS_AT)
@@ -465,7 +483,13 @@ class Codec:
                 update = self._priority_layout(rows).read(data)
                 if update is not None:
                     return update
-        return self._unpack_priorities(data)
+        error = _unparsed_fault(data, lim.max_message_bytes)
+        if error is not None:
+            return error
+        try:
+            return self._unpack_priorities(data)
+        except DecodeError as error:
+            return _detached(error)
 
     def _unpack_priorities(self, data: bytes) -> Priorities:
         """`decode_priorities` through msgpack, the reference that the in-place read follows."""
@@ -726,12 +750,9 @@ class _StepLayout(_Layout):
     def __init__(self, *fields: _Field):
         super().__init__(_STEP_HEAD, fields, _SPANS)
 
-    def read(self, data: bytes, codec: Codec, ints: tuple[int, int, int] | None = None) -> StepBatch | None:
-        """The StepBatch in `data`, or None when `data` is not in this layout (`ints`: its ints, when read already).
-
-        Raises:
-            DecodeError: a value fault, with the reason and detail the msgpack path would give.
-        """
+    def read(self, data: bytes, codec: Codec, ints: tuple[int, int, int] | None = None) -> StepBatch | DecodeError | None:
+        """The StepBatch in `data`, None when `data` is not in this layout (`ints`: its ints, when read already), or
+        the DecodeError of a value fault, with the reason and detail the msgpack path would give."""
         lim = codec.limits
         fault = checks.canonical_step_fault(
             _ndarray((len(data),), _U8, data), self.template, self.const_table, self.spans, lim.height, lim.width,
@@ -740,12 +761,12 @@ class _StepLayout(_Layout):
         if fault == checks.NOT_CANONICAL:
             return None
         if fault == checks.TRUNCATED:  # a prefix of this layout: msgpack would find it incomplete
-            raise DecodeError("malformed", f"cut short: {len(data)} bytes, a StepBatch of this layout has {self.end}+")
+            return DecodeError("malformed", f"cut short: {len(data)} bytes, a StepBatch of this layout has {self.end}+")
         ints = ints or _read_ints(data, self.end)
         if ints is None:  # the ints are checked first on the msgpack path
             return None
         if fault != checks.OK:
-            raise codec._step_fault(fault)
+            return codec._step_fault(fault)
         arrays = self.views(data)
         lakes, first, idleness, estimate, positions, active, trail, actions, rewards, terminated, valid = arrays
         state = StepState(idleness, estimate, positions, active, trail)
@@ -760,23 +781,20 @@ class _PriorityLayout(_Layout):
     def __init__(self, *fields: _Field):
         super().__init__(_PRIORITY_HEAD, fields, tuple(f.name for f in fields))
 
-    def read(self, data: bytes) -> Priorities | None:
-        """The update in `data`, or None when `data` is not in this layout.
-
-        Raises:
-            DecodeError: a value fault, with the reason and detail the msgpack path would give.
-        """
+    def read(self, data: bytes) -> Priorities | DecodeError | None:
+        """The update in `data`, None when `data` is not in this layout, or the DecodeError of a value fault, with the
+        reason and detail the msgpack path would give."""
         fault = checks.canonical_priorities_fault(
             _ndarray((len(data),), _U8, data), self.template, self.const_table, self.spans
         )
         if fault == checks.NOT_CANONICAL or (fault != checks.TRUNCATED and len(data) != self.end):
             return None
         if fault == checks.TRUNCATED:
-            raise DecodeError("malformed", f"cut short: {len(data)} bytes, a priority update of this layout has {self.end}")
+            return DecodeError("malformed", f"cut short: {len(data)} bytes, a priority update of this layout has {self.end}")
         if fault == checks.NON_FINITE:
-            raise _non_finite("priorities")
+            return _non_finite("priorities")
         if fault != checks.OK:
-            raise DecodeError("value", f"{_PRIORITY_VALUE_FAULTS[fault]}: expected values >= 0")
+            return DecodeError("value", f"{_PRIORITY_VALUE_FAULTS[fault]}: expected values >= 0")
         return Priorities(*self.views(data))
 
 
@@ -948,29 +966,39 @@ def _wire_array(name: str, values, dtype: np.dtype) -> np.ndarray:
     return array
 
 
+def _detached(error: DecodeError) -> DecodeError:
+    """`error` without its traceback and the exception it was raised from, whose frames would hold the receiver's
+    stack (and its buffers) alive while the refusal is returned."""
+    error.__cause__ = error.__context__ = None
+    return error.with_traceback(None)
+
+
 def _unpack(data: bytes, kind: str, keys: frozenset, max_bytes: int) -> dict:
     """The top-level map of a `kind` message with exactly `keys`, after the size, version and kind checks."""
-    _refuse_unparsed(data, max_bytes)
+    error = _unparsed_fault(data, max_bytes)
+    if error is not None:
+        raise error
     return _parse(data, kind, keys, max_bytes)
 
 
-def _refuse_unparsed(data: bytes, max_bytes: int) -> None:
-    """Refuse, before any parse, a message over the size limit, not a map, or with a version or kind not ours."""
+def _unparsed_fault(data: bytes, max_bytes: int) -> DecodeError | None:
+    """The refusal, before any parse, of a message over the size limit, not a map, or with a version or kind not ours."""
     if len(data) > max_bytes:
-        raise DecodeError("oversized", f"{len(data)} bytes > {max_bytes}")
-    if not data or not (0x80 <= data[0] <= 0x8F or data[0] in (0xDE, 0xDF)):  # not a map: refused unparsed
-        raise DecodeError("malformed", f"expected a map, got first byte {data[:1].hex() or 'none'}")
+        return DecodeError("oversized", f"{len(data)} bytes > {max_bytes}")
+    if not data or not _MAP_TAG[data[0]]:  # not a map: refused unparsed
+        return DecodeError("malformed", f"expected a map, got first byte {data[:1].hex() or 'none'}")
     if len(data) > 3 and data.startswith(_VERSION_KEY, 1) and _NOT_THE_VERSION[data[3]]:
         # "v" first, as we write it, and what follows cannot be the version: refused unparsed (a deep nesting
         # there would cost the whole parse)
-        raise DecodeError("version", f"schema version: first byte 0x{data[3]:02x}, expected {SCHEMA_VERSION}")
+        return DecodeError("version", f"schema version: first byte 0x{data[3]:02x}, expected {SCHEMA_VERSION}")
     if len(data) > _KIND_AT and data.startswith(_VERSION_AND_KIND_KEY, 1) and not _STR_TAG[data[_KIND_AT]]:
         # the kind next, as we write it, and what follows is no string: refused unparsed too
-        raise DecodeError("kind", f"message kind: first byte 0x{data[_KIND_AT]:02x}, expected a string")
+        return DecodeError("kind", f"message kind: first byte 0x{data[_KIND_AT]:02x}, expected a string")
+    return None
 
 
 def _parse(data: bytes, kind: str, keys: frozenset, max_bytes: int) -> dict:
-    """`_unpack` past `_refuse_unparsed`: the msgpack parse, then the version, kind and keys."""
+    """`_unpack` past `_unparsed_fault`: the msgpack parse, then the version, kind and keys."""
     try:
         msg = msgpack.unpackb(data, max_bin_len=max_bytes, **_UNPACK_OPTIONS)
     except (ValueError, TypeError, msgpack.UnpackException) as exc:
@@ -995,6 +1023,8 @@ _NOT_THE_VERSION = tuple(b != SCHEMA_VERSION and not 0xCC <= b <= 0xD3 for b in 
 #: The version entry and the kind's key, as our messages start after their map header; the kind's value follows.
 _VERSION_AND_KIND_KEY = _VERSION_KEY + msgpack.packb(SCHEMA_VERSION) + msgpack.packb("k")
 _KIND_AT = 1 + len(_VERSION_AND_KIND_KEY)
+#: By first byte: whether a msgpack object starting with it is a map (fixmap, map 16, 32).
+_MAP_TAG = tuple(0x80 <= b <= 0x8F or b in (0xDE, 0xDF) for b in range(256))
 #: By first byte: whether a msgpack object starting with it is a string (fixstr, str 8, 16, 32).
 _STR_TAG = tuple(0xA0 <= b <= 0xBF or 0xD9 <= b <= 0xDB for b in range(256))
 

@@ -9,10 +9,11 @@ from distpatrol.cli import main
 
 
 def test_every_hostile_kind_is_refused_counted_and_kept_out_of_the_buffer():
-    result = chaos_hostile(hostile=20 * len(KINDS), valid=300, lakes=4)
+    result = chaos_hostile(hostile=20 * len(KINDS), valid=1200, lakes=4, capacity=2_000)
     assert result["all_rejected_and_counted"] and result["rejected"] == 20 * len(KINDS)
     assert result["crashes"] == 0 and result["only_valid_items_in_buffer"]
-    assert result["valid_inserted"] == 300 * 4 * 4 - 4 * 4 * 2  # every agent of every lake, less two episode starts
+    # every agent of every lake of the mixed phase's 1200 messages (3 turns), less its episode starts (1 in 150)
+    assert 1200 * 4 * 4 - 9 * 4 * 4 <= result["valid_inserted"] == result["valid_expected"] < 1200 * 4 * 4
     assert set(result["hostile_by_kind"]) == set(KINDS)
     assert sum(result["dropped_by_reason"].values()) == result["rejected"]  # the empty messages' phase counts apart
     assert 0 < result["floor_rate_ratio"] and 0 < result["valid_rate_ratio"]

@@ -81,13 +81,30 @@ def test_a_replayed_or_misrouted_message_is_refused_on_its_header_without_decodi
     actor.step()
     actor.step()
     decoded = []
-    decode = service.codec.decode_step_batch
-    monkeypatch.setattr(service.codec, "decode_step_batch", lambda data, ints=None: decoded.append(data) or decode(data, ints))
+    read = service.codec.read_step_batch
+    monkeypatch.setattr(service.codec, "read_step_batch", lambda data, ints=None: decoded.append(data) or read(data, ints))
     LoopbackTransport(bus).publisher(keys.transitions(0)).put(sent[1])  # replayed
     LoopbackTransport(bus).publisher(keys.transitions(1)).put(sent[1])  # worker 0's batch on worker 1's key
     assert service.stats()["dropped"] == {"duplicate": 1, "worker": 1} and decoded == []
     actor.step()
     assert len(decoded) == 1 and service.stats()["messages"] == actor.messages_sent
+
+
+def test_the_worker_of_each_key_is_kept_for_a_bounded_number_of_keys_and_parsed_past_it(cfg, bus, monkeypatch):
+    from distpatrol.replay import service as service_module
+
+    monkeypatch.setattr(service_module, "_KNOWN_KEYS", 3)
+    service, _, (actor,) = _roles(cfg, bus)
+    sent = []
+    keys = make_keys(cfg)
+    LoopbackTransport(bus).subscribe(keys.transitions(0), lambda key, payload: sent.append(payload))
+    actor.start()
+    actor.step()
+    for worker in range(1, 6):  # worker 0's batch on five other workers' keys: two of them past the bound
+        LoopbackTransport(bus).publisher(keys.transitions(worker)).put(sent[-1])
+    actor.step()
+    assert service.stats()["dropped"] == {"worker": 5} and service.stats()["messages"] == actor.messages_sent
+    assert service._key_workers == {keys.transitions(w): w for w in range(3)}
 
 
 def test_learner_trains_on_served_samples_and_workers_take_only_newer_weights(cfg, bus):

@@ -81,6 +81,14 @@ def reason(fn, data: bytes) -> str:
     return info.value.reason
 
 
+def refusal(read, data: bytes) -> str:
+    """The reason of the DecodeError that `read` (a reader that returns its refusals) returns for `data`."""
+    result = read(data)
+    assert isinstance(result, DecodeError), f"not refused: {result!r}"
+    assert result.reason in REASONS
+    return result.reason
+
+
 def edit(data: bytes, change) -> bytes:
     """The message with `change(msg)` applied to its unpacked map."""
     msg = msgpack.unpackb(data)
@@ -619,21 +627,27 @@ def test_a_big_message_leaves_no_big_packer_behind(monkeypatch):
 
 
 # ---------------------------------------------------------------------------------------------- in-place read
-def _same_outcome(data: bytes) -> None:
-    """decode_step_batch (in place where it can) and the msgpack path raise the same reason or agree on the batch."""
+def _same_as_msgpack(data: bytes, kind: str = "step_batch") -> None:
+    """The decoder of `kind` (in place where it can), its returning reader and the msgpack path refuse `data` for the
+    same reason, or agree on what it holds."""
+    reference, decode, read = {
+        "step_batch": (CODEC._unpack_step_batch, CODEC.decode_step_batch, CODEC.read_step_batch),
+        "priorities": (CODEC._unpack_priorities, CODEC.decode_priorities, CODEC.read_priorities),
+    }[kind]
     try:
-        expected = CODEC._unpack_step_batch(data)
+        expected = reference(data)
     except DecodeError as error:
-        assert reason(CODEC.decode_step_batch, data) == error.reason
+        assert reason(decode, data) == refusal(read, data) == error.reason
     else:
-        assert_same(expected, CODEC.decode_step_batch(data))
+        assert_same(expected, decode(data))
+        assert_same(expected, read(data))
 
 
 @pytest.mark.parametrize("rows", [1, 2, 5, 8])
 def test_step_batches_are_written_canonically_and_read_in_place(rows):
     data = CODEC.encode_step_batch(random_batch(rows=rows))
     assert msgpack.packb(msgpack.unpackb(data)) == data  # what msgpack writes for the same map
-    assert CODEC._step_layout(rows).read(data, CODEC) is not None
+    assert type(CODEC._step_layout(rows).read(data, CODEC)) is StepBatch
     assert_same(CODEC._unpack_step_batch(data), CODEC.decode_step_batch(data))
 
 
@@ -661,7 +675,7 @@ def test_ints_of_every_width_round_trip(worker, seq, version):
 def test_ints_out_of_range_are_refused_as_the_msgpack_path_refuses_them(field, value):
     data = CODEC.encode_step_batch(dataclasses.replace(random_batch(), **{field: value}))
     assert reason(CODEC.decode_step_batch, data) == "value"
-    _same_outcome(data)
+    _same_as_msgpack(data)
 
 
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -677,7 +691,7 @@ def test_mutated_step_batches_get_the_msgpack_paths_outcome(rows, edits, in_head
     layout = CODEC._step_layout(rows)
     # Most bytes are array data: aim half the edits at the constant pieces and the ints, where the layout lives.
     targets = [at + i for piece, at in layout.consts for i in range(len(piece))] + list(range(layout.end, len(data)))
-    _same_outcome(mutate(data, edits, cut, targets if in_header else None))
+    _same_as_msgpack(mutate(data, edits, cut, targets if in_header else None))
 
 
 @pytest.mark.parametrize("field, byte, value", [
@@ -690,15 +704,15 @@ def test_bad_values_inside_the_data_are_refused_with_the_msgpack_paths_reason(fi
     data = bytearray(CODEC.encode_step_batch(random_batch()))
     data[CODEC._step_layout(5).record.fields[f"f{field}"][1] + byte] = value
     assert reason(CODEC.decode_step_batch, bytes(data)) == "value"
-    _same_outcome(bytes(data))
+    _same_as_msgpack(bytes(data))
 
 
 def test_a_step_batch_cut_short_is_refused_in_place_as_malformed():
     data = CODEC.encode_step_batch(random_batch())
     layout = CODEC._step_layout(5)
     for cut in (codec_module._ROWS_AT + 3, layout.end // 2, layout.end - 1):
-        assert reason(lambda d: layout.read(d, CODEC), data[:cut]) == "malformed"  # refused without msgpack
-        _same_outcome(data[:cut])
+        assert refusal(lambda d: layout.read(d, CODEC), data[:cut]) == "malformed"  # refused without msgpack
+        _same_as_msgpack(data[:cut])
     spliced = bytearray(data[: layout.end // 2])
     spliced[20] ^= 0xFF  # a constant byte changed as well: not this layout, left to msgpack
     assert layout.read(bytes(spliced), CODEC) is None
@@ -709,16 +723,16 @@ def test_value_faults_are_refused_in_place_as_the_msgpack_path_refuses_them():
     rewards = batch.rewards.copy()
     rewards[1, 2] = np.nan
     data = bytearray(CODEC.encode_step_batch(dataclasses.replace(batch, rewards=rewards)))
-    assert reason(lambda d: CODEC._step_layout(5).read(d, CODEC), bytes(data)) == "non_finite"
-    _same_outcome(bytes(data))
+    assert refusal(lambda d: CODEC._step_layout(5).read(d, CODEC), bytes(data)) == "non_finite"
+    _same_as_msgpack(bytes(data))
     # a bad bool byte in `valid` comes after the rewards: their fault is met first, as on the msgpack path
     data[CODEC._step_layout(5).record.fields["f10"][1]] = 2
-    assert reason(lambda d: CODEC._step_layout(5).read(d, CODEC), bytes(data)) == "non_finite"
-    _same_outcome(bytes(data))
+    assert refusal(lambda d: CODEC._step_layout(5).read(d, CODEC), bytes(data)) == "non_finite"
+    _same_as_msgpack(bytes(data))
     # in `first`, before the rewards: the bool fault is met first
     data[CODEC._step_layout(5).record.fields["f1"][1]] = 2
     assert reason(CODEC.decode_step_batch, bytes(data)) == "value"
-    _same_outcome(bytes(data))
+    _same_as_msgpack(bytes(data))
 
 
 # ---------------------------------------------------------------------------------------------- skim
@@ -785,7 +799,7 @@ def test_skimmed_step_batches_in_any_key_order_get_the_msgpack_paths_outcome(see
         data = msgpack.packb(_shuffled(msg, rng), use_bin_type=True)
     except (TypeError, ValueError, OverflowError):
         return
-    _same_outcome(data)
+    _same_as_msgpack(data)
 
 
 STATE_FIELDS = ("idleness", "estimate", "positions", "active", "trail")
@@ -811,26 +825,16 @@ def test_skim_leaves_what_it_does_not_model_to_msgpack():
     with_ext = msgpack.packb(msg)
     assert CODEC._skim_step_batch(with_ext) is None
     assert reason(CODEC.decode_step_batch, with_ext) == "keys"  # msgpack reads it: an unexpected key
-    _same_outcome(with_ext)
+    _same_as_msgpack(with_ext)
 
 
 # ---------------------------------------------------------------------------------------------- priorities in place
-def _same_priorities(data: bytes) -> None:
-    """decode_priorities (in place where it can) and the msgpack path raise the same reason or agree."""
-    try:
-        expected = CODEC._unpack_priorities(data)
-    except DecodeError as error:
-        assert reason(CODEC.decode_priorities, data) == error.reason
-    else:
-        assert_same(expected, CODEC.decode_priorities(data))
-
-
 @pytest.mark.parametrize("rows", [1, 3, 32])
 def test_priorities_are_written_canonically_and_read_in_place(rows):
     rng = np.random.default_rng(rows)
     data = CODEC.encode_priorities(rng.integers(0, 99, rows), rng.integers(0, 9, rows), rng.random(rows))
     assert msgpack.packb(msgpack.unpackb(data)) == data  # what msgpack writes for the same map
-    assert CODEC._priority_layout(rows).read(data) is not None
+    assert type(CODEC._priority_layout(rows).read(data)) is codec_module.Priorities
     assert_same(CODEC._unpack_priorities(data), CODEC.decode_priorities(data))
 
 
@@ -846,10 +850,8 @@ def test_priority_values_are_refused_in_place_as_the_msgpack_path_refuses_them(f
     if expected is None:
         assert CODEC.decode_priorities(data).priorities[2] == 0.0
     else:
-        with pytest.raises(DecodeError) as info:
-            CODEC._priority_layout(4).read(data)  # refused in place, without msgpack
-        assert info.value.reason == expected
-    _same_priorities(data)
+        assert refusal(CODEC._priority_layout(4).read, data) == expected  # refused in place, without msgpack
+    _same_as_msgpack(data, "priorities")
 
 
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -862,4 +864,32 @@ def test_priority_values_are_refused_in_place_as_the_msgpack_path_refuses_them(f
 def test_mutated_priority_updates_get_the_msgpack_paths_outcome(rows, edits, cut):
     rng = np.random.default_rng(rows)
     data = CODEC.encode_priorities(rng.integers(0, 99, rows), rng.integers(0, 9, rows), rng.random(rows) - 0.1)
-    _same_priorities(mutate(data, edits, cut, None))
+    _same_as_msgpack(mutate(data, edits, cut, None), "priorities")
+
+
+@pytest.mark.parametrize("kind, extra, expected", [
+    ("step_batch", msgpack.ExtType(1, b"x"), "malformed"),  # an ext: skim leaves it to msgpack
+    ("priorities", 1, "keys"),
+])
+def test_a_returned_refusal_keeps_no_frame_of_its_receiver_alive(kind, extra, expected):
+    """Found by chaos hostile: a refusal returned with its traceback held the caller's frame, with its buffers."""
+    import gc
+    import weakref
+
+    class Buffers:
+        pass
+
+    data = msgpack.packb({"v": SCHEMA_VERSION, "k": kind, "extra": extra})  # refused on the msgpack path
+    read = {"step_batch": CODEC.read_step_batch, "priorities": CODEC.read_priorities}[kind]
+
+    def receive():
+        buffers = Buffers()
+        return weakref.ref(buffers), read(data)
+
+    gc.disable()  # a cycle through the frames would wait for the collector
+    try:
+        alive, refusal_ = receive()
+        assert isinstance(refusal_, DecodeError) and refusal_.reason == expected
+        assert alive() is None
+    finally:
+        gc.enable()
