@@ -297,10 +297,7 @@ class Codec:
             batch = self._skim_step_batch(data)
             if batch is not None:
                 return batch
-        try:
-            return self._unpack_step_batch(data)
-        except DecodeError as error:
-            return _detached(error)
+        return _returned(self._unpack_step_batch, data)
 
     def _unpack_step_batch(self, data: bytes) -> StepBatch:
         """`decode_step_batch` through msgpack, the reference that `_skim_step_batch` and the in-place read follow."""
@@ -486,10 +483,7 @@ class Codec:
         error = _unparsed_fault(data, lim.max_message_bytes)
         if error is not None:
             return error
-        try:
-            return self._unpack_priorities(data)
-        except DecodeError as error:
-            return _detached(error)
+        return _returned(self._unpack_priorities, data)
 
     def _unpack_priorities(self, data: bytes) -> Priorities:
         """`decode_priorities` through msgpack, the reference that the in-place read follows."""
@@ -966,11 +960,14 @@ def _wire_array(name: str, values, dtype: np.dtype) -> np.ndarray:
     return array
 
 
-def _detached(error: DecodeError) -> DecodeError:
-    """`error` without its traceback and the exception it was raised from, whose frames would hold the receiver's
-    stack (and its buffers) alive while the refusal is returned."""
-    error.__cause__ = error.__context__ = None
-    return error.with_traceback(None)
+def _returned(unpack, data: bytes):
+    """`unpack(data)`, or the DecodeError it raises, returned without its traceback and the exception it was raised
+    from: their frames would hold the receiver's stack (and its buffers) alive while the refusal is handed on."""
+    try:
+        return unpack(data)
+    except DecodeError as error:
+        error.__cause__ = error.__context__ = None
+        return error.with_traceback(None)
 
 
 def _unpack(data: bytes, kind: str, keys: frozenset, max_bytes: int) -> dict:

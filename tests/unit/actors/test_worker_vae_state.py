@@ -4,36 +4,24 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 
 from distpatrol.actors.worker_state import capture_actor, restore_actor
 from distpatrol.agents.dqn.weights import weights_to_bytes
 from distpatrol.config.load import load_config
 from distpatrol.config.schema import ExperimentConfig
 from distpatrol.launch.roles import env_facts, make_codec, make_env_actor, make_keys
-from distpatrol.maps import load_lake
-from distpatrol.models.vae_checkpoint import save_vae
 from distpatrol.models.vae_unet import VAEUNet
 from distpatrol.transport.loopback import LoopbackBus, LoopbackTransport
 from distpatrol.types import WeightsMsg
 
-MAP = "random:7:32x32"
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture
-def cfg(tmp_path):
-    torch.manual_seed(0)
-    weights = save_vae(VAEUNet(width=2), tmp_path / "vae.safetensors", info={"map_shape": list(load_lake(MAP).mask.shape)})
+def cfg(tiny_vae):
+    lake, weights = tiny_vae
     return load_config(ExperimentConfig, "configs/smoke.yaml", [
-        f"env.map={MAP}", "env.estimator=vae_unet", f"env.estimator_weights={weights}", "vae.online=true",
+        f"env.map={lake}", "env.estimator=vae_unet", f"env.estimator_weights={weights}", "vae.online=true",
         "vae.examples_every=3", "simulate.epsilon=0.5",
     ])
 

@@ -19,12 +19,7 @@ from distpatrol.models.vae_loss import (
 from distpatrol.models.vae_unet import Gaussian, VAEOutput, VAEUNet
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _gauss(mu, logvar):

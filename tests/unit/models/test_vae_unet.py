@@ -11,12 +11,7 @@ from distpatrol.models.registry import make_estimator
 from distpatrol.models.vae_unet import WIDTHS, Gaussian, VAEUNet, VAEUNetEstimator
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_estimator_output_on_a_57_by_60_lake():

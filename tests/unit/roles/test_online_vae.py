@@ -19,20 +19,13 @@ from distpatrol.launch.roles import (
     make_learner_actor,
     make_replay_service,
 )
-from distpatrol.maps import load_lake
-from distpatrol.models.vae_checkpoint import save_vae
-from distpatrol.models.vae_unet import VAEUNet
 from distpatrol.transport.loopback import LoopbackBus, LoopbackTransport
 
-MAP = "random:7:32x32"
-
-
 @pytest.fixture
-def cfg(tmp_path):
-    torch.manual_seed(0)
-    weights = save_vae(VAEUNet(width=2), tmp_path / "vae.safetensors", info={"map_shape": list(load_lake(MAP).mask.shape)})
+def cfg(tiny_vae):
+    lake, weights = tiny_vae
     return load_config(ExperimentConfig, "configs/smoke.yaml", [
-        f"env.map={MAP}", "env.estimator=vae_unet", f"env.estimator_weights={weights}", "replay.min_size=16",
+        f"env.map={lake}", "env.estimator=vae_unet", f"env.estimator_weights={weights}", "replay.min_size=16",
         "learner.batch_size=8", "vae.online=true", "vae.examples_every=2", "vae.online_every=2", "vae.online_batch=4",
         "vae.online_buffer=8", "vae.weights_every=2", "vae.perceptual=none", "vae.threads=1",
     ])

@@ -60,19 +60,8 @@ def test_bad_messages_are_dropped_by_reason_and_valid_ones_keep_flowing(cfg, bus
     assert {"oversized"} <= set(stats["dropped"])
 
 
-def test_a_replayed_message_counts_as_a_duplicate(cfg, bus):
-    service, _, (actor,) = _roles(cfg, bus)
-    sent = []
-    LoopbackTransport(bus).subscribe(make_keys(cfg).transitions(0), lambda key, payload: sent.append(payload))
-    actor.start()
-    actor.step()
-    actor.step()
-    LoopbackTransport(bus).publisher(make_keys(cfg).transitions(0)).put(sent[1])
-    assert service.stats()["dropped"] == {"duplicate": 1}
-    assert service.buffer.gaps == 0
-
-
-def test_a_replayed_or_misrouted_message_is_refused_on_its_header_without_decoding_its_arrays(cfg, bus, monkeypatch):
+def _two_steps_sent(cfg, bus):
+    """(service, actor, keys, what the actor sent) after a worker's first two steps into a replay service."""
     service, _, (actor,) = _roles(cfg, bus)
     sent = []
     keys = make_keys(cfg)
@@ -80,6 +69,18 @@ def test_a_replayed_or_misrouted_message_is_refused_on_its_header_without_decodi
     actor.start()
     actor.step()
     actor.step()
+    return service, actor, keys, sent
+
+
+def test_a_replayed_message_counts_as_a_duplicate(cfg, bus):
+    service, _, keys, sent = _two_steps_sent(cfg, bus)
+    LoopbackTransport(bus).publisher(keys.transitions(0)).put(sent[1])
+    assert service.stats()["dropped"] == {"duplicate": 1}
+    assert service.buffer.gaps == 0
+
+
+def test_a_replayed_or_misrouted_message_is_refused_on_its_header_without_decoding_its_arrays(cfg, bus, monkeypatch):
+    service, actor, keys, sent = _two_steps_sent(cfg, bus)
     decoded = []
     read = service.codec.read_step_batch
     monkeypatch.setattr(service.codec, "read_step_batch", lambda data, ints=None: decoded.append(data) or read(data, ints))
@@ -94,12 +95,7 @@ def test_the_worker_of_each_key_is_kept_for_a_bounded_number_of_keys_and_parsed_
     from distpatrol.replay import service as service_module
 
     monkeypatch.setattr(service_module, "_KNOWN_KEYS", 3)
-    service, _, (actor,) = _roles(cfg, bus)
-    sent = []
-    keys = make_keys(cfg)
-    LoopbackTransport(bus).subscribe(keys.transitions(0), lambda key, payload: sent.append(payload))
-    actor.start()
-    actor.step()
+    service, actor, keys, sent = _two_steps_sent(cfg, bus)
     for worker in range(1, 6):  # worker 0's batch on five other workers' keys: two of them past the bound
         LoopbackTransport(bus).publisher(keys.transitions(worker)).put(sent[-1])
     actor.step()
