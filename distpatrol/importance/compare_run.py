@@ -14,12 +14,9 @@ import numpy as np
 from distpatrol.config.schema import ExperimentConfig
 from distpatrol.importance.compare import FRACTIONS, WEIGHT_FLOOR, build_fleet, merge, record_missions, replay, table_steps
 from distpatrol.importance.compare_report import write_report
+from distpatrol.importance.missions import BENCHMARKS
 from distpatrol.maps import load_lake
 from distpatrol.models.registry import ESTIMATORS, make_estimator
-
-#: The paper's benchmarks (Tables 5, 4 and 6) as (env.benchmark, env.dynamic).
-BENCHMARKS = {"shekel": ("shekel", False), "algae_bloom": ("algae_bloom", False), "algae_bloom_dynamic": ("algae_bloom", True)}
-
 
 def benchmark_config(cfg: ExperimentConfig, benchmark: str | None, map_spec: str | None) -> ExperimentConfig:
     """cfg with env.benchmark / env.dynamic set from a BENCHMARKS name and env.map from `map_spec` (None keeps them)."""

@@ -14,8 +14,8 @@ from distpatrol.env.patrolling import VecPatrolEnv
 from distpatrol.maps import Lake
 from distpatrol.models.sample_map import SampleMap
 
-#: Dataset benchmark names -> (env.benchmark, env.dynamic).
-BENCHMARKS = {"algae_bloom": ("algae_bloom", False), "algae_bloom_dynamic": ("algae_bloom", True), "shekel": ("shekel", False)}
+#: The paper's benchmarks (Tables 5, 4 and 6), as datasets and model comparisons name them -> (env.benchmark, env.dynamic).
+BENCHMARKS = {"shekel": ("shekel", False), "algae_bloom": ("algae_bloom", False), "algae_bloom_dynamic": ("algae_bloom", True)}
 
 
 class Snapshots(NamedTuple):
