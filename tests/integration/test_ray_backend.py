@@ -184,3 +184,21 @@ def test_chaos_worker_kill_short(embedded_ray, tmp_path):
     assert result["with_kills"]["updates"] > 0 and result["fault_free"]["ingested"] > 0
     log = json.loads((tmp_path / "with_kills" / "train_log.json").read_text())
     assert log["roles"]["replay"]["dropped"] == {}  # a killed worker's stream restarts at seq 0: no gap is a drop
+
+
+@pytest.mark.long  # half a minute: after the default run (make test-long)
+def test_online_vae_training_on_ray_reaches_every_worker(embedded_ray, tmp_path, tiny_vae):
+    lake, weights = tiny_vae
+    cfg = smoke(
+        f"env.map={lake}", "env.estimator=vae_unet", f"env.estimator_weights={weights}", "vae.online=true",
+        "vae.examples_every=2", "vae.online_every=2", "vae.online_batch=4", "vae.online_buffer=8", "vae.weights_every=2",
+        "vae.perceptual=none", "vae.threads=1", "train.workers=2", "train.episodes=8", "train.eval_every=1000",
+        "train.checkpoint_every=1000",
+    )
+    train_distributed(cfg, tmp_path)
+    roles = json.loads((tmp_path / "train_log.json").read_text())["roles"]
+    learner, workers = roles["learner"], roles["workers"]
+    sent = sum(w["vae_examples_sent"] for w in workers)
+    assert 0 < learner["vae_examples_received"] <= sent and learner["dropped"] == {}  # over Zenoh, from both workers
+    assert learner["vae_updates"] >= 2 and learner["vae_weights_published"] >= 1
+    assert all(w["vae_weights_applied"] >= 1 and 1 <= w["vae_version"] <= learner["vae_version"] for w in workers), workers
