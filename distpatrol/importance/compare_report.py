@@ -182,6 +182,7 @@ def _markdown(summary: dict) -> str:
         f"- GP: {summary['gp_cadence']}",
     ]
     lines += [f"- {m} skipped: {why}" for m, why in summary["skipped"].items()]
+    lines += [f"- **warning**: {warning}" for warning in summary.get("warnings", [])]
     for metric in ERRORS:
         lines += [
             "",

@@ -91,6 +91,7 @@ def compare_models(
     fleets = {}
     recordings, traces = [], {m: [] for m in run}
     fleet_s = 0.0
+    warnings: list[str] = []
     print(
         f"[models] {benchmark_name(cfg)} on {env_cfg.map}: {episodes} episodes of {env_cfg.n_agents} NRPP agents "
         f"in {len(chunks)} batches; models {', '.join(run)}; gp refit every {gp_every} step(s)",
@@ -110,6 +111,11 @@ def compare_models(
             f"[models] fleet batch {i + 1}/{len(chunks)}: {b} missions of {rec.lengths.min()}-{rec.lengths.max()} steps "
             f"({time.perf_counter() - t0:.1f} s)", file=log, flush=True,
         )
+        trained = (vae_info or {}).get("mission_steps")
+        if not warnings and trained is not None and rec.lengths.max() > trained:
+            warnings.append(f"vae_unet was trained on missions of {trained} steps, these run to {rec.lengths.max()}: "
+                            f"past step {trained} it meets inputs it never saw (--steps {trained} keeps to its range)")
+            print(f"[models] warning: {warnings[-1]}", file=log, flush=True)
         for m in run:
             t0 = time.perf_counter()
             trace = replay(make(m), rec, every=every[m], floor=floor)
@@ -153,6 +159,7 @@ def compare_models(
         "vae": str(vae) if vae_model is not None else None,
         "vae_info": vae_info,
         "skipped": skipped,
+        "warnings": warnings,
     }
     comparison = merge(run, recordings, traces, fleet_s=fleet_s, settings=settings)
     return write_report(comparison, Path(out), cfg)

@@ -81,7 +81,7 @@ def train_vae(
     progress = make_progress("vae train", batches * max(epochs - state["epoch"], 0)) if make_progress else None
     info = {"benchmark": benchmark, "map": train.manifest["map"]["name"], "map_shape": train.manifest["map"]["shape"],
             "perceptual": trainer.loss.perceptual_name, "width": vae.width, **dataclasses.asdict(hyper),
-            "dataset": settings["dataset"], "train_samples": len(train)}
+            "dataset": settings["dataset"], "train_samples": len(train), "mission_steps": train.manifest["mission_steps"]}
     for epoch in range(first, epochs + 1):
         done = (epoch - first) * batches
 

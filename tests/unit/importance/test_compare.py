@@ -176,3 +176,28 @@ def test_zero_estimator_error_is_the_rms_of_the_truth(dynamic_recording, every):
 def test_unknown_model_is_refused(tmp_path):
     with pytest.raises(ValueError, match="distinct names"):
         compare_models(benchmark_config(ExperimentConfig(), None, MAP), tmp_path, models=["myopic", "poly"], episodes=1)
+
+
+def test_missions_longer_than_the_vae_was_trained_on_are_warned_of(tmp_path):
+    import torch
+
+    from distpatrol.maps import load_lake
+    from distpatrol.models.vae_checkpoint import save_vae
+    from distpatrol.models.vae_unet import VAEUNet
+
+    torch.manual_seed(0)
+    info = {"map_shape": list(load_lake(MAP).mask.shape), "mission_steps": 5}
+    weights = save_vae(VAEUNet(width=2), tmp_path / "vae.safetensors", info=info)
+    log = io.StringIO()
+    summary = compare_models(benchmark_config(ExperimentConfig(), "algae_bloom", MAP), tmp_path / "out",
+                             models=["myopic", "vae_unet"], episodes=1, steps=8, vae=weights, log=log)
+    assert summary["warnings"] == [
+        "vae_unet was trained on missions of 5 steps, these run to 8: past step 5 it meets inputs it never saw "
+        "(--steps 5 keeps to its range)"
+    ]
+    assert "[models] warning: vae_unet was trained on missions of 5 steps" in log.getvalue()
+    assert "**warning**: vae_unet was trained" in (tmp_path / "out" / "tables.md").read_text()
+
+
+def test_no_warning_within_the_vae_range(compared):
+    assert compared[1]["warnings"] == [] and "warning" not in compared[2]

@@ -53,6 +53,7 @@ def test_two_epochs_write_a_checkpoint_the_env_can_use(run, cfg):
     assert model.width == 4 and info["benchmark"] == "algae_bloom" and info["map_shape"] == [24, 32]
     assert info["epoch"] == result["best_epoch"] and info["val_mse"] == pytest.approx(result["val_mse"])
     assert info["perceptual"] == "random_conv" and info["width"] == 4
+    assert info["mission_steps"] == 12  # vae.mission_steps of TINY, through the dataset
     mask = np.ones((24, 32), bool)
     estimator = make_estimator("vae_unet", mask, 2, model=model)
     estimator.update(np.array([[3], [5]]), np.array([[4], [6]]), np.array([[0.9], [0.1]]), np.ones((2, 1), bool))
