@@ -168,7 +168,7 @@ def build_parser() -> argparse.ArgumentParser:
     chaos_sub = chaos.add_subparsers(dest="chaos_command", required=True, metavar="SCENARIO")
     ch = chaos_sub.add_parser("hostile", help="a flood of hostile messages mixed with valid traffic into the replay service", formatter_class=_formatter)
     ch.add_argument("--hostile", type=int, default=100_000, help="hostile messages (every kind in turn)")
-    ch.add_argument("--valid", type=int, default=100_000, help="valid StepBatches in each phase (clean, then mixed)")
+    ch.add_argument("--valid", type=int, default=100_000, help="valid StepBatches in each phase (clean, mixed with the hostile ones, mixed with as many empty messages)")
     ch.add_argument("--lakes", type=int, default=16, help="lakes per StepBatch")
     ch.add_argument("--json", action="store_true", help="print only the JSON object")
     ch.set_defaults(func=_cmd_chaos_hostile)

@@ -36,7 +36,7 @@ CHUNK = 500
 
 
 def chaos_hostile(
-    *, hostile: int = 100_000, valid: int = 20_000, lakes: int = 16, n_agents: int = 4, height: int = 57,
+    *, hostile: int = 100_000, valid: int = 100_000, lakes: int = 16, n_agents: int = 4, height: int = 57,
     width: int = 60, trail_length: int = 10, capacity: int = 200_000, seed: int = 0,
 ) -> dict:
     """Feed a ReplayService `valid` StepBatches in each of three phases: alone, mixed with `hostile` hostile messages, and
