@@ -67,7 +67,7 @@ def chaos_hostile(
     pool = [_random_state(rng, lakes, n_agents, height, width, trail_length) for _ in range(POOL)]
     stream = _stream(pool, rng, n_agents)
     corpus = _Forger(codec, rng, lakes, n_agents, limits).messages(hostile)  # made first: in memory throughout
-    _feed(service, stream, math.ceil(capacity / (lakes * n_agents)) + CHUNK, [])  # the buffer filled and wrapped
+    _feed(service, stream, math.ceil(buffer.storage.states / lakes) + CHUNK, [])  # the state ring filled and wrapped
     steady_rss = _rss_bytes()
     extras = {"clean": [], "mixed": corpus, "floor": [("empty", keys.transitions(0), b"")] * hostile}
     phases = {name: Counter() for name in extras}
