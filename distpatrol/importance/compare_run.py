@@ -18,6 +18,7 @@ from distpatrol.importance.missions import BENCHMARKS
 from distpatrol.maps import load_lake
 from distpatrol.models.registry import ESTIMATORS, make_estimator
 
+
 def benchmark_config(cfg: ExperimentConfig, benchmark: str | None, map_spec: str | None) -> ExperimentConfig:
     """cfg with env.benchmark / env.dynamic set from a BENCHMARKS name and env.map from `map_spec` (None keeps them)."""
     env = cfg.env
