@@ -191,8 +191,8 @@ def test_online_vae_training_on_ray_reaches_every_worker(embedded_ray, tmp_path,
     lake, weights = tiny_vae
     cfg = smoke(
         f"env.map={lake}", "env.estimator=vae_unet", f"env.estimator_weights={weights}", "vae.online=true",
-        "vae.examples_every=2", "vae.online_every=2", "vae.online_batch=4", "vae.online_buffer=8", "vae.weights_every=2",
-        "vae.perceptual=none", "vae.threads=1", "train.workers=2", "train.episodes=8", "train.eval_every=1000",
+        "vae.examples_every=2", "vae.online_every=2", "vae.online_batch=4", "vae.online_buffer=8", "vae.weights_every=1",
+        "vae.perceptual=none", "vae.threads=1", "train.workers=2", "train.episodes=40", "train.eval_every=1000",
         "train.checkpoint_every=1000",
     )
     train_distributed(cfg, tmp_path)
