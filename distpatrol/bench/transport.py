@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import multiprocessing
+import os
 import threading
 import time
 
@@ -38,10 +39,13 @@ def bench_transport(
     clock starts, at most MAX_RATE per second) and this process decodes and inserts it with
     `ReplayService.ingest`; phase 2 puts already-encoded bytes of the same stream and the receiver
     only counts them. Rates run from the first to the last receipt of a phase; raw
-    transitions/s takes phase 1's transitions per message.
+    transitions/s takes phase 1's transitions per message. Each process's CPU time (user + system, all
+    its threads) over a phase, per message, shows where the time goes: `cores_busy` of 2 on a
+    2-core machine means the phase was bound by CPU, not by the link.
 
     Returns:
-        Rates, bytes per message, drops by reason, sequence gaps and the set-up.
+        Rates, CPU per message of each process in each phase, bytes per message, drops by reason,
+        sequence gaps and the set-up.
     """
     codec = Codec(Limits(n_agents=n_agents, height=height, width=width, trail_length=trail_length))
     buffer = ReplayBuffer(
@@ -67,7 +71,8 @@ def bench_transport(
             for meter in (ingest, raw):
                 if not ours.poll(WAIT_S + seconds):
                     raise RuntimeError(f"bench transport: the publisher stopped (exit code {child.exitcode})")
-                meter.wait(int(ours.recv_bytes()), WAIT_S)
+                sent, meter.sender_cpu = ours.recv_bytes().split()
+                meter.wait(int(sent), WAIT_S)
             ours.send_bytes(b"done")
             child.join(WAIT_S)
         finally:
@@ -84,6 +89,8 @@ def bench_transport(
         "raw_transitions_per_s": round(raw.rate() * per_message, 1),
         "raw_messages_per_s": round(raw.rate(), 1),
         "ratio_vs_raw": round(ingest.rate() / raw.rate(), 3) if raw.rate() else None,
+        "cpu_us_per_message": {phase: meter.cpu_us() for phase, meter in (("ingest", ingest), ("raw", raw))},
+        "cores_busy": {phase: meter.cores_busy() for phase, meter in (("ingest", ingest), ("raw", raw))},
         "messages": ingest.messages,
         "raw_messages": raw.messages,
         "transitions": ingest.transitions,
@@ -113,44 +120,73 @@ def _warm_up(*, lakes: int, n_agents: int, height: int, width: int, trail_length
 
 
 class _Meter:
-    """Messages, bytes and transitions received in one phase, with the first and last receipt times."""
+    """Messages, bytes and transitions received in one phase, with the first and last receipt times and this
+    process's CPU time at both; the publisher's CPU seconds over the phase, as it reported them."""
 
     def __init__(self):
         self.messages = self.bytes = self.transitions = 0
         self.first = self.last = 0.0
+        self.cpu_first = self.cpu_last = 0.0
+        self.sender_cpu = b"0"
         self.done = threading.Event()
         self.expected: int | None = None
 
     def add(self, size: int, transitions: int) -> None:
         now = time.perf_counter()
         if not self.messages:
-            self.first = now
+            self.first, self.cpu_first = now, _cpu_seconds()
         self.last = now
         self.messages += 1
         self.bytes += size
         self.transitions += transitions
         if self.messages == self.expected:
-            self.done.set()
+            self._finish()
 
     def wait(self, expected: int, timeout: float) -> None:
         """Wait until `expected` messages have arrived; RuntimeError after `timeout` s."""
         self.expected = expected
         if self.messages >= expected:
-            self.done.set()
+            self._finish()
         if not self.done.wait(timeout):
             raise RuntimeError(f"bench transport: {self.messages} of {expected} messages arrived")
+
+    def _finish(self) -> None:
+        """Take the CPU time at the end of the phase (what the receiver spent idle since its last receipt is small)."""
+        self.cpu_last = _cpu_seconds()
+        self.done.set()
 
     def rate(self) -> float:
         """Messages per second between the first and the last receipt."""
         span = self.last - self.first
         return (self.messages - 1) / span if span > 0 else 0.0
 
+    def cpu_us(self) -> dict:
+        """CPU microseconds per message: the receiver's (between its first and last receipt) and the publisher's."""
+        count = max(self.messages - 1, 1)
+        return {
+            "receiver": round((self.cpu_last - self.cpu_first) / count * 1e6, 1),
+            "publisher": round(float(self.sender_cpu) / max(self.messages, 1) * 1e6, 1),
+            "wall": round((self.last - self.first) / count * 1e6, 1),
+        }
+
+    def cores_busy(self) -> float:
+        """Both processes' CPU time over the phase's wall time: cores kept busy."""
+        us = self.cpu_us()
+        return round((us["receiver"] + us["publisher"]) / us["wall"], 2) if us["wall"] else 0.0
+
+
+def _cpu_seconds() -> float:
+    """User + system CPU seconds of this process, all threads."""
+    times = os.times()
+    return times.user + times.system
+
 
 def _publish(
     conn, endpoint: str, seconds: float, shared_memory: bool, seed: int, *, lakes: int, n_agents: int, height: int,
     width: int, trail_length: int,
 ) -> None:
-    """The publisher process: both phases on worker 0's key, each followed by its count as ASCII on `conn`.
+    """The publisher process: both phases on worker 0's key, each followed by its count and CPU seconds as ASCII on
+    `conn`.
 
     Closes its session only when the receiver says so: closing earlier would drop what is in flight.
     """
@@ -167,11 +203,11 @@ def _publish(
             publisher = transport.publisher(Keys(run).transitions(0))
             if not publisher.wait_matching(WAIT_S):
                 raise SystemExit(f"no subscriber matched {run}")
-            sent, start = 0, time.perf_counter()
+            sent, start, cpu = 0, time.perf_counter(), _cpu_seconds()
             for payload in batches:
                 publisher.put(payload)
                 sent += 1
                 if time.perf_counter() - start >= seconds:
                     break
-            conn.send_bytes(str(sent).encode())
+            conn.send_bytes(f"{sent} {_cpu_seconds() - cpu:.6f}".encode())
         conn.poll(WAIT_S)

@@ -51,9 +51,11 @@ def chaos_hostile(
 
     Returns:
         Rates of valid agent-transitions per second in each phase and their ratios to the clean one,
-        drops by reason and by kind, crashes (exceptions other than a counted drop), whether every
-        hostile message was counted and no item but the valid ones reached the buffer, and the RSS
-        growth from the full buffer to the end (each measured between chunks).
+        drops by reason and by kind, the mean time of one refusal by kind (inside its call: the caches
+        it leaves cold for the next valid message are not in it), crashes (exceptions other than a
+        counted drop), whether every hostile message was counted and no item but the valid ones
+        reached the buffer, and the RSS growth from the full buffer to the end (each measured between
+        chunks).
     """
     limits = Limits(n_agents=n_agents, height=height, width=width, trail_length=trail_length, max_message_bytes=1 << 20)
     codec = Codec(limits)
@@ -67,17 +69,19 @@ def chaos_hostile(
     pool = [_random_state(rng, lakes, n_agents, height, width, trail_length) for _ in range(POOL)]
     stream = _stream(pool, rng, n_agents)
     corpus = _Forger(codec, rng, lakes, n_agents, limits).messages(hostile)  # made first: in memory throughout
+    by_kind = Counter(kind for kind, _, _ in corpus)
     _feed(service, stream, math.ceil(buffer.storage.states / lakes) + CHUNK, [])  # the state ring filled and wrapped
     steady_rss = _rss_bytes()
     extras = {"clean": [], "mixed": corpus, "floor": [("empty", keys.transitions(0), b"")] * hostile}
     phases = {name: Counter() for name in extras}
+    spent = Counter()
     dropped = Counter()
     for turn, done in enumerate(range(0, valid, CHUNK)):
         count = min(CHUNK, valid - done)
         for name in itertools.islice(itertools.cycle(extras), turn % 3, turn % 3 + 3):
             share = extras[name][len(extras[name]) * done // valid : len(extras[name]) * (done + count) // valid]
             drops_before, inserted_before = Counter(service.drops.counts), buffer.inserted
-            fed = _feed(service, stream, count, share)
+            fed = _feed(service, stream, count, share, spent)
             fed["inserted"] = buffer.inserted - inserted_before
             fed["dropped"] = service.drops.total - drops_before.total()
             if name == "mixed":
@@ -99,7 +103,10 @@ def chaos_hostile(
         "valid_expected": mixed["expected"],
         "only_valid_items_in_buffer": mixed["inserted"] == mixed["transitions"],
         "dropped_by_reason": dict(dropped),
-        "hostile_by_kind": dict(Counter(kind for kind, _, _ in corpus)),
+        "hostile_by_kind": dict(by_kind),
+        "refusal_us_by_kind": {
+            kind: round(spent[kind] / count * 1e6, 1) for kind, count in {**by_kind, "empty": hostile}.items() if count
+        },
         "rss_growth_mib": round((_rss_bytes() - steady_rss) / 2**20, 1),
         "message_bytes": clean["bytes"] // max(clean["messages"], 1),
         "lakes": lakes,
@@ -112,29 +119,35 @@ def _ratio(clean: Counter, other: Counter) -> float:
     return round(clean["seconds"] / other["seconds"] * other["transitions"] / clean["transitions"], 3)
 
 
-def _feed(service: ReplayService, batches: Iterator[StepBatch], valid: int, corpus: list) -> Counter:
+def _feed(
+    service: ReplayService, batches: Iterator[StepBatch], valid: int, corpus: list, spent: Counter | None = None
+) -> Counter:
     """Ingest `valid` batches with the corpus spread evenly between them, timing the ingest calls only.
 
     The batches are encoded CHUNK at a time, before each chunk's clock starts; `corpus` holds
     (kind, key or "priorities", bytes). Exceptions other than the service's counted drops are crashes.
-    `expected` counts the agent-transitions the valid batches complete (none at an episode's start).
+    `expected` counts the agent-transitions the valid batches complete (none at an episode's start);
+    `spent` gathers the seconds spent in the calls that refused messages of each kind.
     """
     codec, keys = service.codec, service.keys
     out = Counter(seconds=0.0)
+    spent = Counter() if spent is None else spent
     hostile = iter(corpus)
     fed = 0
     while batches_now := list(itertools.islice(batches, min(CHUNK, valid - out["messages"]))):
         chunk = [codec.encode_step_batch(b) for b in batches_now]
         out["expected"] += sum(0 if b.first.all() else int(b.valid.sum()) for b in batches_now)
         share = len(corpus) * (out["messages"] + len(chunk)) // valid - fed
-        bad = [(target, data) for _, target, data in itertools.islice(hostile, share)]
+        bad = list(itertools.islice(hostile, share))
         fed += len(bad)
         merged = []
         for i, payload in enumerate(chunk):
-            merged.append((keys.transitions(0), payload))
+            merged.append(("", keys.transitions(0), payload))
             merged += bad[len(bad) * i // len(chunk) : len(bad) * (i + 1) // len(chunk)]
-        start = time.perf_counter()
-        for target, data in merged:
+        clock = time.perf_counter
+        start = clock()
+        for kind, target, data in merged:
+            began = clock()
             try:
                 if target == "priorities":
                     service.apply_priorities(keys.priorities, data)
@@ -142,7 +155,9 @@ def _feed(service: ReplayService, batches: Iterator[StepBatch], valid: int, corp
                     out["transitions"] += service.ingest(target, data)
             except Exception:  # noqa: BLE001 - a crash of the receiver is what this counts
                 out["crashes"] += 1
-        out["seconds"] += time.perf_counter() - start
+            if kind:
+                spent[kind] += clock() - began
+        out["seconds"] += clock() - start
         out["messages"] += len(chunk)
         out["bytes"] += sum(map(len, chunk))
     return out

@@ -66,8 +66,19 @@ def canonical_priorities_fault(data, template, pieces, spans):  # pragma: no cov
         return TRUNCATED
     if not _nonnegative_i8_at(data, spans[0]):
         return INDEX
+    fault = _priorities_fault_at(data, spans[2])
+    if fault != OK:
+        return fault
+    if not _nonnegative_i8_at(data, spans[1]):
+        return GENERATION
+    return OK
+
+
+@numba.njit(cache=True, nogil=True)
+def _priorities_fault_at(data, span):  # pragma: no cover - compiled
+    """priorities_fault over the little-endian float64s in data[span]."""
     negative = False
-    for i in range(spans[2, 0], spans[2, 1], 8):  # float64: exponent bits all ones, or the sign of a non-zero
+    for i in range(span[0], span[1], 8):  # float64: exponent bits all ones, or the sign of a non-zero
         if data[i + 7] & 0x7F == 0x7F and data[i + 6] & 0xF0 == 0xF0:
             return NON_FINITE
         if data[i + 7] & 0x80:
@@ -75,11 +86,7 @@ def canonical_priorities_fault(data, template, pieces, spans):  # pragma: no cov
             for b in range(7):
                 magnitude |= data[i + b]
             negative = negative or magnitude != 0
-    if negative:
-        return NEGATIVE
-    if not _nonnegative_i8_at(data, spans[1]):
-        return GENERATION
-    return OK
+    return NEGATIVE if negative else OK
 
 
 @numba.njit(cache=True, nogil=True)

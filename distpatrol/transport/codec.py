@@ -198,7 +198,8 @@ class Codec:
         them where there is none yet (seconds); later calls cost microseconds. It decodes one message
         of each kind with arrays (of one row, on a 1 x 1 map), and a StepBatch whose last array has
         the wrong shape (its values are then checked one array at a time), so every check is called
-        as the decoders call it; and the StepBatch through msgpack, as a message in another key order.
+        as the decoders call it; and the StepBatch and the priority update skimmed and through msgpack, as
+        messages in another key order are read.
         """
         codec = Codec(Limits(n_agents=1, height=1, width=1, trail_length=1))
         zeros = np.zeros(1, np.int64)
@@ -226,7 +227,8 @@ class Codec:
                 pass
         codec.decode_sample(codec.encode_sample(sample, request_id=0))
         update = codec.encode_priorities(zeros, zeros, np.ones(1))
-        codec.decode_priorities(update)  # in place...
+        codec.decode_priorities(update)  # in place, skimmed as a message in another key order is...
+        codec._skim_priorities(update)
         codec._unpack_priorities(update)  # ...and through msgpack
         codec.decode_credits(codec.encode_credits(0, zeros))
 
@@ -330,7 +332,7 @@ class Codec:
         or the DecodeError of the fault the msgpack path would find first."""
         lim = self.limits
         view = _ndarray((len(data),), _U8, data)
-        code, which, info = skim.read(view, lim.max_message_bytes, *_SKIM_NAMES, _SKIM_KIND, *self._skim_spec,
+        code, which, info = skim.read(view, lim.max_message_bytes, _SKIM_KIND, *self._skim_spec,
                                       SCHEMA_VERSION, lim.height, lim.width, lim.max_lakes)
         if code == skim.FALLBACK:
             return None
@@ -353,22 +355,10 @@ class Codec:
         """The DecodeError of a skim.read code, for field `which` (skim.FIELDS, or the ints' 0..2)."""
         if code < skim.FALLBACK:
             return self._step_fault(code)
-        if code == skim.MALFORMED and which == -1:
-            return DecodeError("malformed", "not msgpack, cut short, over a length limit or with a key neither str nor bin")
-        if code == skim.VERSION:
-            return DecodeError("version", f"schema version: expected {SCHEMA_VERSION}")
-        if code == skim.KIND:
-            return DecodeError("kind", "message kind: expected 'step_batch'")
         if code == skim.INT_VALUE:
             return DecodeError("value", f"{('worker', 'seq', 'version')[which]}: expected an int in [0, {_INT64_MAX}]")
         name = skim.FIELDS[which] if which >= 0 else ("step_batch", "state")[-1 - which]
-        if code == skim.KEYS:
-            expected = {"step_batch": _STEP_KEYS, "state": _STATE_KEYS}.get(name, _ARRAY_KEYS)
-            return DecodeError("keys", f"{name}: expected exactly the keys {sorted(expected)}")
-        if code == skim.BOOL_VALUE:
-            return _bad_bools(name)
-        reason = {skim.DTYPE: "dtype", skim.SHAPE: "shape", skim.MALFORMED: "malformed"}[code]
-        return DecodeError(reason, f"{name}: not a map of raw bytes of the expected dtype and shape")
+        return _skimmed_fault(code, name, "step_batch", {"step_batch": _STEP_KEYS, "state": _STATE_KEYS}.get(name, _ARRAY_KEYS))
 
     def _check_step_values(self, state: StepState, lakes, actions, rewards) -> None:
         """Check, in field order, the values of a StepBatch's cells and of its arrays decoded so far (not None)."""
@@ -472,7 +462,11 @@ class Codec:
         return update
 
     def read_priorities(self, data: bytes) -> Priorities | DecodeError:
-        """`decode_priorities` for receivers: the DecodeError returned, not raised (read in place in the canonical layout)."""
+        """`decode_priorities` for receivers: the DecodeError returned, not raised.
+
+        Read in place in the canonical layout; any other message is skimmed (`skim.read_priorities`), or goes
+        through msgpack, with the same reason for a refusal.
+        """
         lim = self.limits
         if type(data) is bytes and len(data) <= lim.max_message_bytes:
             rows = _peek_rows(data, _PRIORITY_HEAD, _PRIORITY_ROWS_AT)
@@ -483,7 +477,36 @@ class Codec:
         error = _unparsed_fault(data, lim.max_message_bytes)
         if error is not None:
             return error
+        if type(data) is bytes:
+            update = self._skim_priorities(data)
+            if update is not None:
+                return update
         return _returned(self._unpack_priorities, data)
+
+    def _skim_priorities(self, data: bytes) -> Priorities | DecodeError | None:
+        """The update as `skim.read_priorities` reads it from the bytes, None where it leaves the message to msgpack, or
+        the DecodeError of the fault the msgpack path would find first."""
+        view = _ndarray((len(data),), _U8, data)
+        code, which, info = skim.read_priorities(
+            view, self.limits.max_message_bytes, _PRIORITIES_KIND, SCHEMA_VERSION, self.limits.max_sample
+        )
+        if code == skim.FALLBACK:
+            return None
+        if code in _PRIORITY_VALUE_FAULTS:
+            return DecodeError("value", f"{_PRIORITY_VALUE_FAULTS[code]}: expected values >= 0")
+        if code == checks.NON_FINITE:
+            return _non_finite("priorities")
+        if code != checks.OK:
+            name = skim.PRIORITY_FIELDS[which] if which >= 0 else "priorities"
+            return _skimmed_fault(code, name, "priorities", _PRIORITY_KEYS if which < 0 else _ARRAY_KEYS)
+        arrays = []
+        for field, dtype in enumerate((_I64, _I64, _F64)):
+            array = np.ndarray((which,), dtype, data, skim.priorities_array_at(info, field))
+            if not array.flags.aligned:  # as compiled code expects
+                array = array.copy()
+                array.flags.writeable = False
+            arrays.append(array)
+        return Priorities(*arrays)
 
     def _unpack_priorities(self, data: bytes) -> Priorities:
         """`decode_priorities` through msgpack, the reference that the in-place read follows."""
@@ -960,6 +983,23 @@ def _wire_array(name: str, values, dtype: np.dtype) -> np.ndarray:
     return array
 
 
+def _skimmed_fault(code: int, name: str, kind: str, keys: frozenset) -> DecodeError:
+    """The DecodeError of a skim code of the structure (not a value) at `name`: the message `kind`, or one of its maps
+    (that should hold exactly `keys`)."""
+    if code == skim.MALFORMED and name == kind:
+        return DecodeError("malformed", "not msgpack, cut short, over a length limit or with a key neither str nor bin")
+    if code == skim.VERSION:
+        return DecodeError("version", f"schema version: expected {SCHEMA_VERSION}")
+    if code == skim.KIND:
+        return DecodeError("kind", f"message kind: expected {kind!r}")
+    if code == skim.KEYS:
+        return DecodeError("keys", f"{name}: expected exactly the keys {sorted(keys)}")
+    if code == skim.BOOL_VALUE:
+        return _bad_bools(name)
+    reason = {skim.DTYPE: "dtype", skim.SHAPE: "shape", skim.MALFORMED: "malformed"}[code]
+    return DecodeError(reason, f"{name}: not a map of raw bytes of the expected dtype and shape")
+
+
 def _returned(unpack, data: bytes):
     """`unpack(data)`, or the DecodeError it raises, returned without its traceback and the exception it was raised
     from: their frames would hold the receiver's stack (and its buffers) alive while the refusal is handed on."""
@@ -1081,9 +1121,9 @@ def _nonnegative(array: np.ndarray, name: str) -> np.ndarray:
     return array
 
 
-#: skim's key table, and the kind a StepBatch names.
-_SKIM_NAMES = skim.names_table()
+#: The kinds a StepBatch and a priority update name, for skim.
 _SKIM_KIND = np.frombuffer(b"step_batch", dtype=_U8)
+_PRIORITIES_KIND = np.frombuffer(b"priorities", dtype=_U8)
 
 
 def _skim_spec(fields: _Rows) -> tuple:

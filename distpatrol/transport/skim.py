@@ -1,9 +1,10 @@
-"""Compiled reading of a StepBatch message in any key order: msgpack's grammar and limits, then our schema, from the bytes.
+"""Compiled reading of a StepBatch or priority update in any key order: msgpack's grammar and limits, then our schema.
 
-`read` walks the message once without building objects and judges it as the msgpack path
-(`Codec._unpack_step_batch`) would: the same first fault, in the same order, or where each array's
-bytes lie. Whatever it does not model exactly (an ext, a duplicate key, a non-ASCII string, deeper
-nesting than our messages have) it leaves to msgpack: FALLBACK.
+`read` (a StepBatch) and `read_priorities` walk the message once, from its bytes and without
+building objects, and judge it as the msgpack path (`Codec._unpack_step_batch`,
+`Codec._unpack_priorities`) would: the same first fault, in the same order, or where each array's
+bytes lie. Whatever they do not model exactly (an ext, a duplicate key, a non-ASCII string, deeper
+nesting than our messages have) they leave to msgpack: FALLBACK.
 """
 
 from __future__ import annotations
@@ -19,6 +20,9 @@ FALLBACK, MALFORMED, VERSION, KIND, KEYS, INT_VALUE, DTYPE, SHAPE, BOOL_VALUE = 
 TOP = ("v", "k", "worker", "seq", "version", "lakes", "first", "state", "actions", "rewards", "terminated", "valid")
 STATE = ("idleness", "estimate", "positions", "active", "trail")
 ARRAY = ("b", "d", "s")
+#: Top-level keys of a priority update, and its arrays in the canonical layout's order (after v and k).
+PRIORITY_TOP = ("v", "k", "index", "generation", "priorities")
+PRIORITY_FIELDS = PRIORITY_TOP[2:]
 #: The arrays by the index `read` names them with: the canonical layout's field order.
 FIELDS = ("lakes", "first", "state.idleness", "state.estimate", "state.positions", "state.active", "state.trail",
           "actions", "rewards", "terminated", "valid")
@@ -28,6 +32,12 @@ _FIELD_OF = np.full(len(TOP) + len(STATE) + len(ARRAY), -1, dtype=np.int64)
 _FIELD_OF[_FIELD_KEY] = np.arange(len(_FIELD_KEY))
 _V, _K, _WORKER, _SEQ, _VERSION, _STATE_KEY = 0, 1, 2, 3, 4, 7
 _N_TOP, _N_STATE = len(TOP), len(STATE)
+#: The first row of PRIORITY_TOP in the key table, and the layout of `read_priorities`'s info (keys, then arrays).
+_P_TOP, _N_P = _N_TOP + _N_STATE + len(ARRAY), len(PRIORITY_TOP)
+_INDEX, _GENERATION, _PRIORITIES = range(3)
+#: The dtype strings of a priority update's arrays.
+_I8_STR, _F8_STR = np.frombuffer(b"<i8", np.uint8), np.frombuffer(b"<f8", np.uint8)
+_NO_DIMS = np.zeros(1, np.int64)
 #: The order in which the msgpack path takes the arrays (state first, then lakes, actions, first, rewards, ...).
 _TAKE_ORDER = np.array([2, 3, 4, 5, 6, 0, 7, 1, 8, 9, 10], dtype=np.int64)
 _LAKES, _FIRST, _IDLENESS, _POSITIONS, _ACTIVE, _TRAIL, _ACTIONS, _REWARDS = 0, 1, 2, 4, 5, 6, 7, 8
@@ -43,13 +53,17 @@ _COLUMNS = _DIMS + MAX_DIMS
 _INT64_MAX = np.uint64(2**63 - 1)
 
 
-def names_table() -> tuple[np.ndarray, np.ndarray]:
-    """(NAMES, lengths): the keys of TOP, STATE and ARRAY as rows of bytes, for the compiled key lookup."""
-    keys = [name.encode() for name in (*TOP, *STATE, *ARRAY)]
+def _names_table() -> tuple[np.ndarray, np.ndarray]:
+    """(rows of bytes, lengths) of the keys of TOP, STATE, ARRAY and PRIORITY_TOP, for the compiled key lookup."""
+    keys = [name.encode() for name in (*TOP, *STATE, *ARRAY, *PRIORITY_TOP)]
     table = np.zeros((len(keys), max(map(len, keys))), dtype=np.uint8)
     for row, key in enumerate(keys):
         table[row, : len(key)] = np.frombuffer(key, dtype=np.uint8)
     return table, np.array([len(key) for key in keys], dtype=np.int64)
+
+
+#: The key table (compiled in as constants): its rows of bytes, and their lengths.
+_NAMES, _LENGTHS = _names_table()
 
 
 @numba.njit(cache=True, nogil=True)
@@ -171,8 +185,9 @@ def _skip(data, i, max_bin, stack):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def _key(data, at, length, names, lengths, lo, hi):  # pragma: no cover - compiled
-    """The row in names[lo:hi] of the key data[at:at+length], or -1."""
+def _key(data, at, length, lo, hi):  # pragma: no cover - compiled
+    """The row in _NAMES[lo:hi] of the key data[at:at+length], or -1."""
+    names, lengths = _NAMES, _LENGTHS
     for row in range(lo, hi):
         if lengths[row] == length:
             same = True
@@ -186,19 +201,19 @@ def _key(data, at, length, names, lengths, lo, hi):  # pragma: no cover - compil
 
 
 @numba.njit(cache=True, nogil=True)
-def _map_key(data, at, max_bin, names, lengths, lo, hi):  # pragma: no cover - compiled
-    """(code, row in names[lo:hi] or -1, next) of the map key at `at` (a str or bin, as strict_map_key wants)."""
+def _map_key(data, at, max_bin, lo, hi):  # pragma: no cover - compiled
+    """(code, row in _NAMES[lo:hi] or -1, next) of the map key at `at` (a str or bin, as strict_map_key wants)."""
     kind, length, start = _head(data, at)
     if kind != _STR and kind != _BIN:
         return (FALLBACK if kind == _EXT else MALFORMED), -1, start
     code, after = _scalar(data, kind, length, start, max_bin)
     if code != checks.OK or kind == _BIN:
         return code, -1, after
-    return code, _key(data, start, np.int64(length), names, lengths, lo, hi), after
+    return code, _key(data, start, np.int64(length), lo, hi), after
 
 
 @numba.njit(cache=True, nogil=True)
-def _array_map(data, at, max_bin, names, lengths, row, stack):  # pragma: no cover - compiled
+def _array_map(data, at, max_bin, row, stack):  # pragma: no cover - compiled
     """(code, next) past the value at `at`, checked; where it is a map, its b, d and s go into `row`.
 
     A key found twice is FALLBACK (msgpack keeps the last; we do not model it).
@@ -212,7 +227,7 @@ def _array_map(data, at, max_bin, names, lengths, row, stack):  # pragma: no cov
     at = at_entries
     base = _N_TOP + _N_STATE
     for _ in range(np.int64(count)):
-        code, key, at = _map_key(data, at, max_bin, names, lengths, base, base + 3)
+        code, key, at = _map_key(data, at, max_bin, base, base + 3)
         if code != checks.OK:
             return code, at
         if key < 0:
@@ -247,7 +262,7 @@ def _array_map(data, at, max_bin, names, lengths, row, stack):  # pragma: no cov
 
 
 @numba.njit(cache=True, nogil=True)
-def _walk(data, max_bin, names, lengths):  # pragma: no cover - compiled
+def _walk(data, max_bin):  # pragma: no cover - compiled
     """(code, unknown, info) of one pass over a message: msgpack would unpack it (OK), MALFORMED, or FALLBACK.
 
     info holds where each top-level key's value starts (-1: absent; TOP order), then each state key's (STATE
@@ -266,7 +281,7 @@ def _walk(data, max_bin, names, lengths):  # pragma: no cover - compiled
         return MALFORMED, 0, info
     unknown = 0
     for _ in range(np.int64(count)):
-        code, key, at = _map_key(data, at, max_bin, names, lengths, 0, _N_TOP)
+        code, key, at = _map_key(data, at, max_bin, 0, _N_TOP)
         if code != checks.OK:
             return code, 0, info
         if key >= 0 and top[key] >= 0:
@@ -276,12 +291,12 @@ def _walk(data, max_bin, names, lengths):  # pragma: no cover - compiled
             code, at = _skip(data, at, max_bin, stack)
         elif key == _STATE_KEY:
             top[key] = at
-            code, at, found = _state_map(data, at, max_bin, names, lengths, state, table, stack)
+            code, at, found = _state_map(data, at, max_bin, state, table, stack)
             unknown += found
         else:
             top[key] = at
             field = _FIELD_OF[key]
-            code, at = _array_map(data, at, max_bin, names, lengths, table[field], stack) if field >= 0 else \
+            code, at = _array_map(data, at, max_bin, table[field], stack) if field >= 0 else \
                 _skip(data, at, max_bin, stack)
         if code != checks.OK:
             return code, 0, info
@@ -291,7 +306,7 @@ def _walk(data, max_bin, names, lengths):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def _state_map(data, at, max_bin, names, lengths, state, table, stack):  # pragma: no cover - compiled
+def _state_map(data, at, max_bin, state, table, stack):  # pragma: no cover - compiled
     """(code, next, unknown keys) past the state's value at `at`; where it is a map, its arrays go into `table`."""
     kind, count, at_entries = _head(data, at)
     if kind != _MAP:
@@ -301,7 +316,7 @@ def _state_map(data, at, max_bin, names, lengths, state, table, stack):  # pragm
         return MALFORMED, at_entries, 0
     at, unknown = at_entries, 0
     for _ in range(np.int64(count)):
-        code, key, at = _map_key(data, at, max_bin, names, lengths, _N_TOP, _N_TOP + _N_STATE)
+        code, key, at = _map_key(data, at, max_bin, _N_TOP, _N_TOP + _N_STATE)
         if code != checks.OK:
             return code, at, unknown
         if key < 0:
@@ -311,7 +326,7 @@ def _state_map(data, at, max_bin, names, lengths, state, table, stack):  # pragm
             return FALLBACK, at, unknown
         else:
             state[key - _N_TOP] = at
-            code, at = _array_map(data, at, max_bin, names, lengths, table[_FIELD_OF[key]], stack)
+            code, at = _array_map(data, at, max_bin, table[_FIELD_OF[key]], stack)
         if code != checks.OK:
             return code, at, unknown
     return checks.OK, at, unknown
@@ -441,10 +456,10 @@ def _judge(data, info, unknown, kind, dtypes, shapes, ndims, itemsizes, version,
 
 
 @numba.njit(cache=True, nogil=True)
-def read(data, max_bin, names, lengths, kind, dtypes, shapes, ndims, itemsizes, version, height, width,
+def read(data, max_bin, kind, dtypes, shapes, ndims, itemsizes, version, height, width,
          max_lakes):  # pragma: no cover - compiled
     """(code, which, info) of a StepBatch message: _walk's FALLBACK or MALFORMED, else _judge's code and which."""
-    code, unknown, info = _walk(data, max_bin, names, lengths)
+    code, unknown, info = _walk(data, max_bin)
     if code != checks.OK:
         return code, -1, info
     code, which = _judge(data, info, unknown, kind, dtypes, shapes, ndims, itemsizes, version, height, width, max_lakes)
@@ -465,3 +480,88 @@ def ints(data, info):  # pragma: no cover - compiled
 def array_at(info: np.ndarray, field: int) -> int:
     """Where the bytes of array `field` (FIELDS order) start in a judged message."""
     return int(info[_N_TOP + _N_STATE + field * _COLUMNS + _B_AT])
+
+
+@numba.njit(cache=True, nogil=True)
+def _walk_priorities(data, max_bin):  # pragma: no cover - compiled
+    """`_walk` for a priority update: info holds where each PRIORITY_TOP key's value starts (-1: absent), then a row
+    of _COLUMNS per array map (PRIORITY_FIELDS order); unknown counts the unknown keys."""
+    info = np.full(_N_P + 3 * _COLUMNS, -1, np.int64)
+    top, table = info[:_N_P], info[_N_P:].reshape((3, _COLUMNS))
+    table[:, 1:] = 0
+    stack = np.empty((3, MAX_DEPTH), np.int64)
+    kind, count, at = _head(data, 0)
+    if kind != _MAP or count > np.uint64(MAX_MAP):
+        return MALFORMED, 0, info
+    unknown = 0
+    for _ in range(np.int64(count)):
+        code, key, at = _map_key(data, at, max_bin, _P_TOP, _P_TOP + _N_P)
+        if code != checks.OK:
+            return code, 0, info
+        if key < 0:
+            unknown += 1
+            code, at = _skip(data, at, max_bin, stack)
+        elif top[key - _P_TOP] >= 0:
+            return FALLBACK, 0, info
+        else:
+            top[key - _P_TOP] = at
+            code, at = _array_map(data, at, max_bin, table[key - _P_TOP - 2], stack) if key - _P_TOP >= 2 else \
+                _skip(data, at, max_bin, stack)
+        if code != checks.OK:
+            return code, 0, info
+    if at != len(data):
+        return MALFORMED, 0, info  # msgpack: extra data
+    return checks.OK, unknown, info
+
+
+@numba.njit(cache=True, nogil=True)
+def _judge_priorities(data, info, unknown, kind, version, max_rows):  # pragma: no cover - compiled
+    """(code, which) of a walked priority update in the msgpack path's order: the version, kind and keys, the
+    index's row count, then each array (which: PRIORITY_FIELDS) and its values (checks' INDEX, NON_FINITE,
+    NEGATIVE, GENERATION) in the order index, priorities, generation. OK: which is the row count."""
+    top, table = info[:_N_P], info[_N_P:].reshape((3, _COLUMNS))
+    k, value, _ = _head(data, top[0]) if top[0] >= 0 else (_BAD, np.uint64(0), 0)
+    if k != _UINT or value != np.uint64(version):
+        return VERSION, -1
+    k, length, start = _head(data, top[1]) if top[1] >= 0 else (_BAD, np.uint64(0), 0)
+    if k != _STR or not _is(data, start, np.int64(length), kind):
+        return KIND, -1
+    if unknown:
+        return KEYS, -1
+    for key in range(_N_P):
+        if top[key] < 0:
+            return KEYS, -1
+    row = table[_INDEX]
+    rows = row[_DIMS]
+    if not (row[_F_KIND] == _MAP and row[_F_HAS_S] and row[_S_KIND] == _LIST and row[_S_LEN] >= 1
+            and row[_S_INTS] & 1 and 1 <= rows <= max_rows):
+        code = _array_fault(data, row, _I8_STR, _NO_DIMS, 1, 8, False, -1, max_rows)
+        return (code if code != checks.OK else SHAPE), _INDEX
+    for field in (_INDEX, _PRIORITIES, _GENERATION):
+        code = _array_fault(data, table[field], _F8_STR if field == _PRIORITIES else _I8_STR, _NO_DIMS, 1, 8, False,
+                            rows, max_rows)
+        if code != checks.OK:
+            return code, field
+        span = np.array([table[field, _B_AT], table[field, _B_AT] + table[field, _B_LEN]])
+        if field == _PRIORITIES:
+            fault = checks._priorities_fault_at(data, span)
+            if fault != checks.OK:
+                return fault, field
+        elif not checks._nonnegative_i8_at(data, span):
+            return (checks.INDEX if field == _INDEX else checks.GENERATION), field
+    return checks.OK, rows
+
+
+@numba.njit(cache=True, nogil=True)
+def read_priorities(data, max_bin, kind, version, max_rows):  # pragma: no cover - compiled
+    """(code, which, info) of a priority update: _walk_priorities' FALLBACK or MALFORMED, else _judge_priorities'."""
+    code, unknown, info = _walk_priorities(data, max_bin)
+    if code != checks.OK:
+        return code, -1, info
+    code, which = _judge_priorities(data, info, unknown, kind, version, max_rows)
+    return code, which, info
+
+
+def priorities_array_at(info: np.ndarray, field: int) -> int:
+    """Where the bytes of array `field` (PRIORITY_FIELDS order) start in a judged priority update."""
+    return int(info[_N_P + field * _COLUMNS + _B_AT])

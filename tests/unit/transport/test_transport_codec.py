@@ -551,7 +551,7 @@ def _kernels() -> dict:
 def test_warm_up_compiles_every_check_the_decoders_call():
     CODEC.warm_up()
     signatures = {name: list(kernel.signatures) for name, kernel in _kernels().items()}
-    assert len(signatures) == 10 and all(signatures.values())
+    assert len(signatures) == 11 and all(signatures.values())
     CODEC.decode_step_batch(CODEC.encode_step_batch(random_batch()))
     CODEC.decode_sample(CODEC.encode_sample(random_sample(), 1))
     CODEC.decode_priorities(CODEC.encode_priorities(np.arange(3), np.arange(3), np.ones(3)))
@@ -803,6 +803,63 @@ def test_skimmed_step_batches_in_any_key_order_get_the_msgpack_paths_outcome(see
 
 
 STATE_FIELDS = ("idleness", "estimate", "positions", "active", "trail")
+
+
+@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    seed=st.integers(0, 2**32 - 1), rows=st.integers(1, 6),
+    edits=st.lists(st.tuples(
+        st.sampled_from(["v", "k", "index", "generation", "priorities", "extra"]),
+        st.sampled_from(["b", "d", "s", "whole", "pop", "extra", "rows", "value"]),
+        _VALUES,
+    ), max_size=3),
+)
+def test_skimmed_priority_updates_in_any_key_order_get_the_msgpack_paths_outcome(seed, rows, edits):
+    rng = np.random.default_rng(seed)
+    msg = msgpack.unpackb(CODEC.encode_priorities(rng.integers(0, 99, rows), rng.integers(0, 9, rows), rng.random(rows)))
+    for where, what, value in edits:
+        if where in ("v", "k", "extra") or what == "whole":
+            if what == "pop":
+                msg.pop(where, None)
+            else:
+                msg[where if where != "extra" else str(value)[:8]] = value
+            continue
+        array = msg.get(where)
+        if not isinstance(array, dict):
+            continue
+        if what == "pop":
+            array.pop(["b", "d", "s"][rng.integers(3)], None)
+        elif what == "extra":
+            array[["x", "bb", 1][rng.integers(3)]] = value
+        elif what == "rows" and isinstance(array.get("s"), list) and array["s"]:
+            array["s"][0] += int(rng.integers(-2, 3))
+        elif what == "value" and isinstance(array.get("b"), bytes) and len(array["b"]) >= 8:
+            data = bytearray(array["b"])  # its top two bytes: a negative int, a NaN, -0.0 or a negative float
+            at = 8 * int(rng.integers(len(data) // 8)) + 6
+            data[at : at + 2] = [b"\x00\x80", b"\xf8\x7f", b"\x00\x80", b"\xf0\xbf"][rng.integers(4)]
+            if rng.integers(2):
+                data[at - 6 : at] = bytes(6)  # -0.0 (and 0x8000... as an int)
+            array["b"] = bytes(data)
+        elif what in ("b", "d", "s"):
+            array[what] = value
+    try:
+        data = msgpack.packb(_shuffled(msg, rng), use_bin_type=True)
+    except (TypeError, ValueError, OverflowError):
+        return
+    _same_as_msgpack(data, "priorities")
+
+
+def test_priority_updates_in_other_key_orders_are_read_and_refused_without_msgpack(monkeypatch):
+    rng = np.random.default_rng(4)
+    ok = msgpack.unpackb(CODEC.encode_priorities(np.arange(4), np.arange(4), np.ones(4)))
+    wrong_dtype = {**ok, "priorities": {**ok["priorities"], "d": "<f4"}}
+    too_many = msgpack.unpackb(CODEC.encode_priorities(np.arange(LIMITS.max_sample + 1), np.arange(LIMITS.max_sample + 1),
+                                                       np.ones(LIMITS.max_sample + 1)))
+    monkeypatch.setattr(codec_module, "_parse", None)  # any msgpack parse would now fail
+    update = CODEC.decode_priorities(msgpack.packb(_shuffled(ok, rng)))
+    assert update.index.tolist() == update.generation.tolist() == [0, 1, 2, 3] and update.priorities.tolist() == [1.0] * 4
+    assert reason(CODEC.decode_priorities, msgpack.packb(_shuffled(wrong_dtype, rng))) == "dtype"
+    assert reason(CODEC.decode_priorities, msgpack.packb(too_many)) == "shape"
 
 
 def test_skim_reads_messages_in_other_key_orders_and_refuses_their_faults_without_msgpack(monkeypatch):
