@@ -35,6 +35,7 @@ _N_TOP, _N_STATE = len(TOP), len(STATE)
 #: The first row of PRIORITY_TOP in the key table, and the layout of `read_priorities`'s info (keys, then arrays).
 _P_TOP, _N_P = _N_TOP + _N_STATE + len(ARRAY), len(PRIORITY_TOP)
 _INDEX, _GENERATION, _PRIORITIES = range(3)
+_P_FIELD_OF = np.array([-1, -1, _INDEX, _GENERATION, _PRIORITIES], dtype=np.int64)
 #: The dtype strings of a priority update's arrays.
 _I8_STR, _F8_STR = np.frombuffer(b"<i8", np.uint8), np.frombuffer(b"<f8", np.uint8)
 _NO_DIMS = np.zeros(1, np.int64)
@@ -262,42 +263,54 @@ def _array_map(data, at, max_bin, row, stack):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
+def _value(data, at, max_bin, table, field, stack):  # pragma: no cover - compiled
+    """(code, next) past a top-level value: an array map into table[field], or (field < 0) any object, skipped."""
+    if field < 0:
+        return _skip(data, at, max_bin, stack)
+    return _array_map(data, at, max_bin, table[field], stack)
+
+
+@numba.njit(cache=True, nogil=True)
 def _walk(data, max_bin):  # pragma: no cover - compiled
-    """(code, unknown, info) of one pass over a message: msgpack would unpack it (OK), MALFORMED, or FALLBACK.
+    """(code, unknown, info) of one pass over a StepBatch message: msgpack would unpack it (OK), MALFORMED, or FALLBACK.
 
     info holds where each top-level key's value starts (-1: absent; TOP order), then each state key's (STATE
     order), then a row of _COLUMNS per array map (FIELDS order); unknown is 1000 x the unknown top-level keys
     plus the state's. The keys are judged later, as the msgpack path does.
     """
-    info = np.full(_N_TOP + _N_STATE + len(_FIELD_KEY) * _COLUMNS, -1, np.int64)
-    top, state = info[:_N_TOP], info[_N_TOP : _N_TOP + _N_STATE]
-    table = info[_N_TOP + _N_STATE :].reshape((len(_FIELD_KEY), _COLUMNS))
+    return _walk_map(data, max_bin, 0, _N_TOP, _FIELD_OF, _STATE_KEY, len(_FIELD_KEY))
+
+
+@numba.njit(cache=True, nogil=True)
+def _walk_map(data, max_bin, lo, n_top, field_of, state_key, n_fields):  # pragma: no cover - compiled
+    """`_walk` for a message whose top-level keys are the key table's rows lo..lo+n_top: field_of[k] is the array
+    of top key k (-1: none), state_key the one holding the state map (-1: none), n_fields the arrays."""
+    info = np.full(n_top + _N_STATE + n_fields * _COLUMNS, -1, np.int64)
+    top, state = info[:n_top], info[n_top : n_top + _N_STATE]
+    table = info[n_top + _N_STATE :].reshape((n_fields, _COLUMNS))
     table[:, 1:] = 0
     stack = np.empty((3, MAX_DEPTH), np.int64)
     kind, count, at = _head(data, 0)
-    if kind != _MAP:
-        return MALFORMED, 0, info
-    if count > np.uint64(MAX_MAP):
+    if kind != _MAP or count > np.uint64(MAX_MAP):
         return MALFORMED, 0, info
     unknown = 0
     for _ in range(np.int64(count)):
-        code, key, at = _map_key(data, at, max_bin, 0, _N_TOP)
+        code, key, at = _map_key(data, at, max_bin, lo, lo + n_top)
         if code != checks.OK:
             return code, 0, info
+        key -= lo if key >= 0 else 0
         if key >= 0 and top[key] >= 0:
             return FALLBACK, 0, info
         if key < 0:
             unknown += 1000
             code, at = _skip(data, at, max_bin, stack)
-        elif key == _STATE_KEY:
+        elif key == state_key:
             top[key] = at
             code, at, found = _state_map(data, at, max_bin, state, table, stack)
             unknown += found
         else:
             top[key] = at
-            field = _FIELD_OF[key]
-            code, at = _array_map(data, at, max_bin, table[field], stack) if field >= 0 else \
-                _skip(data, at, max_bin, stack)
+            code, at = _value(data, at, max_bin, table, field_of[key], stack)
         if code != checks.OK:
             return code, 0, info
     if at != len(data):
@@ -484,34 +497,9 @@ def array_at(info: np.ndarray, field: int) -> int:
 
 @numba.njit(cache=True, nogil=True)
 def _walk_priorities(data, max_bin):  # pragma: no cover - compiled
-    """`_walk` for a priority update: info holds where each PRIORITY_TOP key's value starts (-1: absent), then a row
-    of _COLUMNS per array map (PRIORITY_FIELDS order); unknown counts the unknown keys."""
-    info = np.full(_N_P + 3 * _COLUMNS, -1, np.int64)
-    top, table = info[:_N_P], info[_N_P:].reshape((3, _COLUMNS))
-    table[:, 1:] = 0
-    stack = np.empty((3, MAX_DEPTH), np.int64)
-    kind, count, at = _head(data, 0)
-    if kind != _MAP or count > np.uint64(MAX_MAP):
-        return MALFORMED, 0, info
-    unknown = 0
-    for _ in range(np.int64(count)):
-        code, key, at = _map_key(data, at, max_bin, _P_TOP, _P_TOP + _N_P)
-        if code != checks.OK:
-            return code, 0, info
-        if key < 0:
-            unknown += 1
-            code, at = _skip(data, at, max_bin, stack)
-        elif top[key - _P_TOP] >= 0:
-            return FALLBACK, 0, info
-        else:
-            top[key - _P_TOP] = at
-            code, at = _array_map(data, at, max_bin, table[key - _P_TOP - 2], stack) if key - _P_TOP >= 2 else \
-                _skip(data, at, max_bin, stack)
-        if code != checks.OK:
-            return code, 0, info
-    if at != len(data):
-        return MALFORMED, 0, info  # msgpack: extra data
-    return checks.OK, unknown, info
+    """`_walk` for a priority update: info holds where each PRIORITY_TOP key's value starts (-1: absent), room for
+    a state it has none of, then a row of _COLUMNS per array map (PRIORITY_FIELDS order)."""
+    return _walk_map(data, max_bin, _P_TOP, _N_P, _P_FIELD_OF, -1, 3)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -519,7 +507,7 @@ def _judge_priorities(data, info, unknown, kind, version, max_rows):  # pragma: 
     """(code, which) of a walked priority update in the msgpack path's order: the version, kind and keys, the
     index's row count, then each array (which: PRIORITY_FIELDS) and its values (checks' INDEX, NON_FINITE,
     NEGATIVE, GENERATION) in the order index, priorities, generation. OK: which is the row count."""
-    top, table = info[:_N_P], info[_N_P:].reshape((3, _COLUMNS))
+    top, table = info[:_N_P], info[_N_P + _N_STATE :].reshape((3, _COLUMNS))
     k, value, _ = _head(data, top[0]) if top[0] >= 0 else (_BAD, np.uint64(0), 0)
     if k != _UINT or value != np.uint64(version):
         return VERSION, -1
@@ -564,4 +552,4 @@ def read_priorities(data, max_bin, kind, version, max_rows):  # pragma: no cover
 
 def priorities_array_at(info: np.ndarray, field: int) -> int:
     """Where the bytes of array `field` (PRIORITY_FIELDS order) start in a judged priority update."""
-    return int(info[_N_P + field * _COLUMNS + _B_AT])
+    return int(info[_N_P + _N_STATE + field * _COLUMNS + _B_AT])

@@ -781,25 +781,37 @@ def test_skimmed_step_batches_in_any_key_order_get_the_msgpack_paths_outcome(see
                 msg["state"] = value if what == "whole" else msg["state"]
             continue
         array = target[where]
-        if what == "pop":
-            array.pop(["b", "d", "s"][rng.integers(3)], None)
-        elif what == "extra":
-            array[["x", "bb", 1][rng.integers(3)]] = value
-        elif what == "whole":
+        if what == "whole":
             target[where] = value
         elif what == "bools" and "b" in array and isinstance(array["b"], bytes) and array["b"]:
             data = bytearray(array["b"])
             data[rng.integers(len(data))] = int(rng.integers(0, 256))
             array["b"] = bytes(data)
-        elif what == "rows" and isinstance(array.get("s"), list) and array["s"]:
-            array["s"][0] += int(rng.integers(-2, 3))
-        elif what in ("b", "d", "s"):
-            array[what] = value
+        else:
+            _edit_array(array, what, value, rng)
+    data = _packed_shuffled(msg, rng)
+    if data is not None:
+        _same_as_msgpack(data)
+
+
+def _edit_array(array: dict, what: str, value, rng) -> None:
+    """One edit of an array map: an entry dropped, an extra one, its row count moved, or its b, d or s replaced."""
+    if what == "pop":
+        array.pop(["b", "d", "s"][rng.integers(3)], None)
+    elif what == "extra":
+        array[["x", "bb", 1][rng.integers(3)]] = value
+    elif what == "rows" and isinstance(array.get("s"), list) and array["s"]:
+        array["s"][0] += int(rng.integers(-2, 3))
+    elif what in ("b", "d", "s"):
+        array[what] = value
+
+
+def _packed_shuffled(msg: dict, rng) -> bytes | None:
+    """`msg` packed with the entries of every map in a random order; None where msgpack cannot pack it."""
     try:
-        data = msgpack.packb(_shuffled(msg, rng), use_bin_type=True)
+        return msgpack.packb(_shuffled(msg, rng), use_bin_type=True)
     except (TypeError, ValueError, OverflowError):
-        return
-    _same_as_msgpack(data)
+        return None
 
 
 STATE_FIELDS = ("idleness", "estimate", "positions", "active", "trail")
@@ -827,26 +839,18 @@ def test_skimmed_priority_updates_in_any_key_order_get_the_msgpack_paths_outcome
         array = msg.get(where)
         if not isinstance(array, dict):
             continue
-        if what == "pop":
-            array.pop(["b", "d", "s"][rng.integers(3)], None)
-        elif what == "extra":
-            array[["x", "bb", 1][rng.integers(3)]] = value
-        elif what == "rows" and isinstance(array.get("s"), list) and array["s"]:
-            array["s"][0] += int(rng.integers(-2, 3))
-        elif what == "value" and isinstance(array.get("b"), bytes) and len(array["b"]) >= 8:
+        if what == "value" and isinstance(array.get("b"), bytes) and len(array["b"]) >= 8:
             data = bytearray(array["b"])  # its top two bytes: a negative int, a NaN, -0.0 or a negative float
             at = 8 * int(rng.integers(len(data) // 8)) + 6
             data[at : at + 2] = [b"\x00\x80", b"\xf8\x7f", b"\x00\x80", b"\xf0\xbf"][rng.integers(4)]
             if rng.integers(2):
                 data[at - 6 : at] = bytes(6)  # -0.0 (and 0x8000... as an int)
             array["b"] = bytes(data)
-        elif what in ("b", "d", "s"):
-            array[what] = value
-    try:
-        data = msgpack.packb(_shuffled(msg, rng), use_bin_type=True)
-    except (TypeError, ValueError, OverflowError):
-        return
-    _same_as_msgpack(data, "priorities")
+        else:
+            _edit_array(array, what, value, rng)
+    data = _packed_shuffled(msg, rng)
+    if data is not None:
+        _same_as_msgpack(data, "priorities")
 
 
 def test_priority_updates_in_other_key_orders_are_read_and_refused_without_msgpack(monkeypatch):
