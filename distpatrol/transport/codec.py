@@ -357,8 +357,8 @@ class Codec:
             return self._step_fault(code)
         if code == skim.INT_VALUE:
             return DecodeError("value", f"{('worker', 'seq', 'version')[which]}: expected an int in [0, {_INT64_MAX}]")
-        name = skim.FIELDS[which] if which >= 0 else ("step_batch", "state")[-1 - which]
-        return _skimmed_fault(code, name, "step_batch", {"step_batch": _STEP_KEYS, "state": _STATE_KEYS}.get(name, _ARRAY_KEYS))
+        name = skim.FIELDS[which] if which >= 0 else (None, "state")[-1 - which]
+        return _skimmed_fault(code, name, "step_batch", {None: _STEP_KEYS, "state": _STATE_KEYS}.get(name, _ARRAY_KEYS))
 
     def _check_step_values(self, state: StepState, lakes, actions, rewards) -> None:
         """Check, in field order, the values of a StepBatch's cells and of its arrays decoded so far (not None)."""
@@ -497,8 +497,8 @@ class Codec:
         if code == checks.NON_FINITE:
             return _non_finite("priorities")
         if code != checks.OK:
-            name = skim.PRIORITY_FIELDS[which] if which >= 0 else "priorities"
-            return _skimmed_fault(code, name, "priorities", _PRIORITY_KEYS if which < 0 else _ARRAY_KEYS)
+            name = skim.PRIORITY_FIELDS[which] if which >= 0 else None
+            return _skimmed_fault(code, name, "priorities", _PRIORITY_KEYS if name is None else _ARRAY_KEYS)
         arrays = []
         for field, dtype in enumerate((_I64, _I64, _F64)):
             array = np.ndarray((which,), dtype, data, skim.priorities_array_at(info, field))
@@ -983,11 +983,12 @@ def _wire_array(name: str, values, dtype: np.dtype) -> np.ndarray:
     return array
 
 
-def _skimmed_fault(code: int, name: str, kind: str, keys: frozenset) -> DecodeError:
-    """The DecodeError of a skim code of the structure (not a value) at `name`: the message `kind`, or one of its maps
-    (that should hold exactly `keys`)."""
-    if code == skim.MALFORMED and name == kind:
+def _skimmed_fault(code: int, name: str | None, kind: str, keys: frozenset) -> DecodeError:
+    """The DecodeError of a skim code of the structure (not a value) of a `kind` message, or (`name`) of one of its
+    maps; either should hold exactly `keys`."""
+    if code == skim.MALFORMED and name is None:
         return DecodeError("malformed", "not msgpack, cut short, over a length limit or with a key neither str nor bin")
+    name = name or kind
     if code == skim.VERSION:
         return DecodeError("version", f"schema version: expected {SCHEMA_VERSION}")
     if code == skim.KIND:

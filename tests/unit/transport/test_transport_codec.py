@@ -864,6 +864,8 @@ def test_priority_updates_in_other_key_orders_are_read_and_refused_without_msgpa
     assert update.index.tolist() == update.generation.tolist() == [0, 1, 2, 3] and update.priorities.tolist() == [1.0] * 4
     assert reason(CODEC.decode_priorities, msgpack.packb(_shuffled(wrong_dtype, rng))) == "dtype"
     assert reason(CODEC.decode_priorities, msgpack.packb(too_many)) == "shape"
+    not_a_map = CODEC.read_priorities(msgpack.packb({**ok, "priorities": 7}))  # named as the field, not the message
+    assert str(not_a_map).startswith("malformed: priorities: not a map"), str(not_a_map)
 
 
 def test_skim_reads_messages_in_other_key_orders_and_refuses_their_faults_without_msgpack(monkeypatch):
