@@ -800,7 +800,7 @@ def _edit_array(array: dict, what: str, value, rng) -> None:
         array.pop(["b", "d", "s"][rng.integers(3)], None)
     elif what == "extra":
         array[["x", "bb", 1][rng.integers(3)]] = value
-    elif what == "rows" and isinstance(array.get("s"), list) and array["s"]:
+    elif what == "rows" and isinstance(array.get("s"), list) and array["s"] and type(array["s"][0]) is int:
         array["s"][0] += int(rng.integers(-2, 3))
     elif what in ("b", "d", "s"):
         array[what] = value
