@@ -32,7 +32,7 @@ _FIELD_OF = np.full(len(TOP) + len(STATE) + len(ARRAY), -1, dtype=np.int64)
 _FIELD_OF[_FIELD_KEY] = np.arange(len(_FIELD_KEY))
 _V, _K, _WORKER, _SEQ, _VERSION, _STATE_KEY = 0, 1, 2, 3, 4, 7
 _N_TOP, _N_STATE = len(TOP), len(STATE)
-#: The first row of PRIORITY_TOP in the key table, and the layout of `read_priorities`'s info (keys, then arrays).
+#: The first row of PRIORITY_TOP in the key table, and how many keys it has; then its arrays, by their rows in info.
 _P_TOP, _N_P = _N_TOP + _N_STATE + len(ARRAY), len(PRIORITY_TOP)
 _INDEX, _GENERATION, _PRIORITIES = range(3)
 _P_FIELD_OF = np.array([-1, -1, _INDEX, _GENERATION, _PRIORITIES], dtype=np.int64)
