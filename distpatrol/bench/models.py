@@ -64,11 +64,13 @@ def bench_models(
                 def make(b: int, name=name):
                     return make_estimator(
                         name, env.mask, b, radius=cfg.env.estimator_radius, knn_radius=cfg.env.knn_radius, model=model,
+                        vae_samples=cfg.env.vae_samples,
                     )
                 _timed_update(make, rec, 0, int(at[min(samples)][0]))  # warm-up (first torch pass, imports)
                 times = {m: [_timed_update(make, rec, i, int(s)) for i, s in enumerate(at[m])] for m in samples}
                 ms[name] = {str(m): round(float(np.median(t)), 4) for m, t in times.items()}
-        rates = {f"threads_{n}": {f"batch_{b}": round(_vae_rate(model, rec, b, n, seconds), 1) for b in VAE_BATCHES}
+        draws = cfg.env.vae_samples
+        rates = {f"threads_{n}": {f"batch_{b}": round(_vae_rate(model, rec, b, n, seconds, draws), 1) for b in VAE_BATCHES}
                  for n in VAE_THREADS}
     finally:
         torch.set_num_threads(previous)
@@ -89,6 +91,7 @@ def bench_models(
         "vae_weights": weights,
         "vae_width": model.width,
         "vae_maps_per_s": rates,
+        "vae_samples": cfg.env.vae_samples,
         "vae_vs_gp_speedup": round(ms["gp"][top] / ms["vae_unet"][top], 2),
         "speedup_samples": int(top),
     }
@@ -133,10 +136,11 @@ def _timed_update(make, rec: Recording, i: int, step: int) -> float:
     return 1000 * (time.perf_counter() - t0)
 
 
-def _vae_rate(model: VAEUNet, rec: Recording, batch: int, threads: int, seconds: float) -> float:
-    """Maps/s of VAEUNetEstimator.predict over `batch` lakes holding the first half of mission 0, with `threads` threads."""
+def _vae_rate(model: VAEUNet, rec: Recording, batch: int, threads: int, seconds: float, samples: int) -> float:
+    """Maps/s of VAEUNetEstimator.predict (`samples` prior draws a map) over `batch` lakes holding the first half of
+    mission 0, with `threads` threads."""
     torch.set_num_threads(threads)
-    est = make_estimator("vae_unet", rec.mask, batch, model=model)
+    est = make_estimator("vae_unet", rec.mask, batch, model=model, vae_samples=samples)
     for t in range(len(rec.updates) // 2):
         est.update(*(np.repeat(a, batch, axis=0) for a in _lake(rec, t, 0)))
     est.predict()

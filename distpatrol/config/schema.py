@@ -83,8 +83,8 @@ class EnvConfig:
     """Radial kNN: samples within this many cells vote, weighted by inverse distance (the authors': 3)."""
     estimator_weights: str = ""
     """VAE-UNet weights (a file written by `distpatrol vae train`); required by estimator vae_unet."""
-    vae_samples: int = param(1, ge=1, le=64)
-    """VAE-UNet: prior samples averaged per prediction (the authors': 1)."""
+    vae_samples: int = param(16, ge=1, le=64)
+    """VAE-UNet: prior samples averaged per prediction, their spread kept as an uncertainty map (the authors': 1, so their estimate is one random draw)."""
     measurement_noise: float = param(0.0, ge=0.0)
     """Standard deviation of Gaussian noise added to each measurement (clipped to [0, 1])."""
 

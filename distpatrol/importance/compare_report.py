@@ -181,6 +181,8 @@ def _markdown(summary: dict) -> str:
         f"- R²: {summary['r2']}",
         f"- GP: {summary['gp_cadence']}",
     ]
+    if summary["vae"] is not None:
+        lines.append(f"- VAE-UNet: {summary['vae']}, its estimate the mean of {summary['vae_samples']} prior draw(s)")
     lines += [f"- {m} skipped: {why}" for m, why in summary["skipped"].items()]
     lines += [f"- **warning**: {warning}" for warning in summary.get("warnings", [])]
     for metric in ERRORS:

@@ -159,6 +159,7 @@ def compare_models(
                        "held models (every > 1): each fresh prediction of one lake",
         "vae": str(vae) if vae_model is not None else None,
         "vae_info": vae_info,
+        "vae_samples": env_cfg.vae_samples,
         "skipped": skipped,
         "warnings": warnings,
     }

@@ -19,7 +19,7 @@ def make_estimator(
     knn_radius: float = 3.0,
     gp_alpha: float = 1e-3,
     model=None,
-    vae_samples: int = 1,
+    vae_samples: int = 16,
     seed: int = 0,
 ):
     """The estimator `name` for B lakes sharing the water `mask`.
@@ -32,7 +32,7 @@ def make_estimator(
         knn_radius: rKNN radius in cells; the authors' is 3 whatever the Myopic radius (spec §4.2).
         gp_alpha: GP noise added to the kernel diagonal.
         model: the trained `VAEUNet` that "vae_unet" runs (required for it).
-        vae_samples: prior samples averaged per VAE prediction (the authors': 1).
+        vae_samples: prior samples averaged per VAE prediction (the authors': 1; configs/reference.yaml).
         seed: seed of the VAE's noise.
 
     The GP (scikit-learn, the `baselines` extra) and the VAE (torch) are imported only when asked for.

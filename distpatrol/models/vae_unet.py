@@ -149,10 +149,21 @@ class VAEUNet(nn.Module):
         mask: torch.Tensor | None = None,
         generator: torch.Generator | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Mean and std (B, H, W) over `samples` prior samples; the std is 0 for one sample."""
+        """Mean and std (B, H, W) over `samples` prior samples; the std is 0 for one sample.
+
+        The head is a 1x1 conv, so the noise it is given at a pixel, N(mu_c, sigma_c^2) in each channel
+        c, reaches its logit as one Gaussian, N(w . mu, sum_c w_c^2 sigma_c^2): a draw here is a
+        (B, H, W) noise map through a sigmoid, distributed as the head of a (B, C, H, W) prior sample.
+        """
         feats = self.features(obs)
         prior = self.prior(obs)
-        draws = torch.stack([self._head(feats + prior.sample(*feats.shape[-2:], generator), mask) for _ in range(samples)])
+        w = self.head.weight[0, :, 0, 0]
+        loc = self.head(feats)[:, 0] + (prior.mu @ w)[:, None, None]
+        scale = (torch.exp(prior.logvar) @ w.square()).sqrt()[:, None, None]
+        eps = torch.randn(samples, *loc.shape, generator=generator, device=loc.device, dtype=loc.dtype)
+        draws = torch.sigmoid(loc + scale * eps)
+        if mask is not None:
+            draws = draws * mask
         return draws.mean(dim=0), draws.std(dim=0, correction=0)
 
     def _head(self, x: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:

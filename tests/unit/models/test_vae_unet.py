@@ -70,6 +70,24 @@ def test_imagine_std_is_zero_for_one_sample_and_positive_for_several():
     assert std1.abs().max() == 0.0 and std4.min() > 0.0 and mean4.shape == (1, 16, 16)
 
 
+
+def test_imagine_draws_as_the_head_of_full_prior_samples_does():
+    torch.manual_seed(3)
+    net = VAEUNet(width=4).eval()
+    obs = torch.rand(2, 2, 16, 16)
+    # A prior far from N(0, 1), with channels of different spread, and head weights of both signs.
+    mu = torch.tensor([[1.5, -0.5, 0.2, 0.8], [-1.0, 0.3, 0.0, 0.5]])
+    logvar = torch.log(torch.tensor([[0.25, 1.0, 4.0, 0.5], [1.0, 0.1, 2.0, 0.3]]))
+    net.prior = lambda _: Gaussian(mu, logvar)
+    with torch.inference_mode():
+        net.head.weight.copy_(torch.tensor([0.9, -0.6, 0.4, 0.3]).view(1, 4, 1, 1))
+        feats = net.features(obs)
+        full = torch.stack([net._head(feats + Gaussian(mu, logvar).sample(16, 16), None) for _ in range(4000)])
+        mean, std = net.imagine(obs, samples=4000, generator=torch.Generator().manual_seed(0))
+    for ours, theirs in ((mean, full.mean(0)), (std, full.std(0, correction=0))):  # sampling error ~0.005 a pixel
+        gap = (ours - theirs).abs()
+        assert gap.mean() < 0.008 and gap.max() < 0.03, (float(gap.mean()), float(gap.max()))
+
 def test_estimator_keeps_latest_samples_and_visit_mask_and_reset_forgets():
     mask = np.ones((16, 16), bool)
     mask[0, :] = False
