@@ -6,7 +6,8 @@
 #   omega0 = 0.1 (the paper's Eq. 8 uses a per-cell redundancy rho instead);
 # - coverage by a Euclidean disc of radius 2 (13 cells) instead of graph distance;
 # - consensus only keeps landing cells distinct (d_safe = 1);
-# - the VAE-UNet's estimate is one prior draw, not the mean of several.
+# - the VAE-UNet's estimate is one prior draw, not the mean of several, and keeps the network's value at
+#   measured cells.
 # Defects of that code are not reproduced: moves never end on fractional positions or on land,
 # diagonal moves are checked at their real landing cell, the agent is visible in its own first
 # observation, and finished agents are not re-sampled.
@@ -21,5 +22,6 @@ env:
   kappa: 2.0
   d_safe: 1.0
   vae_samples: 1
+  vae_keep_measured: false
 run:
   name: reference

@@ -12,7 +12,7 @@ import torch
 
 from distpatrol.config.schema import ExperimentConfig
 from distpatrol.importance.compare import Recording, build_fleet, record_missions
-from distpatrol.models.registry import ESTIMATORS, make_estimator
+from distpatrol.models.registry import ESTIMATORS, estimator_options, make_estimator
 from distpatrol.models.vae_checkpoint import load_vae
 from distpatrol.models.vae_unet import VAEUNet
 
@@ -62,10 +62,7 @@ def bench_models(
             ms = {}
             for name in ESTIMATORS:
                 def make(b: int, name=name):
-                    return make_estimator(
-                        name, env.mask, b, radius=cfg.env.estimator_radius, knn_radius=cfg.env.knn_radius, model=model,
-                        vae_samples=cfg.env.vae_samples,
-                    )
+                    return make_estimator(name, env.mask, b, model=model, **estimator_options(cfg.env))
                 _timed_update(make, rec, 0, int(at[min(samples)][0]))  # warm-up (first torch pass, imports)
                 times = {m: [_timed_update(make, rec, i, int(s)) for i, s in enumerate(at[m])] for m in samples}
                 ms[name] = {str(m): round(float(np.median(t)), 4) for m, t in times.items()}

@@ -182,7 +182,9 @@ def _markdown(summary: dict) -> str:
         f"- GP: {summary['gp_cadence']}",
     ]
     if summary["vae"] is not None:
-        lines.append(f"- VAE-UNet: {summary['vae']}, its estimate the mean of {summary['vae_samples']} prior draw(s)")
+        kept = "the measured value at measured cells" if summary["vae_keep_measured"] else "the network's value everywhere"
+        lines.append(f"- VAE-UNet: {summary['vae']}, its estimate the mean of {summary['vae_samples']} prior draw(s), "
+                     f"{kept}")
     lines += [f"- {m} skipped: {why}" for m, why in summary["skipped"].items()]
     lines += [f"- **warning**: {warning}" for warning in summary.get("warnings", [])]
     for metric in ERRORS:

@@ -16,7 +16,7 @@ from distpatrol.importance.compare import FRACTIONS, WEIGHT_FLOOR, build_fleet, 
 from distpatrol.importance.compare_report import write_report
 from distpatrol.importance.missions import BENCHMARKS
 from distpatrol.maps import load_lake
-from distpatrol.models.registry import ESTIMATORS, make_estimator
+from distpatrol.models.registry import ESTIMATORS, estimator_options, make_estimator
 
 
 def benchmark_config(cfg: ExperimentConfig, benchmark: str | None, map_spec: str | None) -> ExperimentConfig:
@@ -80,10 +80,7 @@ def compare_models(
 
     def make(name: str):
         def build(b: int):
-            return make_estimator(
-                name, mask, b, radius=env_cfg.estimator_radius, knn_radius=env_cfg.knn_radius, model=vae_model,
-                vae_samples=env_cfg.vae_samples, seed=seed,
-            )
+            return make_estimator(name, mask, b, model=vae_model, seed=seed, **estimator_options(env_cfg))
         return build
 
     every = {m: gp_every if m == "gp" else 1 for m in run}
@@ -160,6 +157,7 @@ def compare_models(
         "vae": str(vae) if vae_model is not None else None,
         "vae_info": vae_info,
         "vae_samples": env_cfg.vae_samples,
+        "vae_keep_measured": estimator_options(env_cfg)["vae_keep_measured"],
         "skipped": skipped,
         "warnings": warnings,
     }

@@ -6,7 +6,7 @@ from distpatrol.benchmarks import make_ground_truth
 from distpatrol.config.schema import BenchmarkConfig, EnvConfig
 from distpatrol.env.patrolling import VecPatrolEnv
 from distpatrol.maps import load_lake
-from distpatrol.models.registry import make_estimator
+from distpatrol.models.registry import estimator_options, make_estimator
 
 
 def make_vec_env(env: EnvConfig, bench: BenchmarkConfig | None = None, *, seed: int = 0) -> VecPatrolEnv:
@@ -28,8 +28,5 @@ def make_vec_env(env: EnvConfig, bench: BenchmarkConfig | None = None, *, seed: 
                 f"env.estimator_weights: {env.estimator_weights} was trained on {info['map_shape']} maps, "
                 f"the lake {env.map!r} is {list(lake.mask.shape)}"
             )
-    estimator = make_estimator(
-        env.estimator, lake.mask, env.batch, radius=env.estimator_radius, knn_radius=env.knn_radius, model=model,
-        vae_samples=env.vae_samples, seed=seed,
-    )
+    estimator = make_estimator(env.estimator, lake.mask, env.batch, model=model, seed=seed, **estimator_options(env))
     return VecPatrolEnv(env, lake, truth, estimator, seed=seed)

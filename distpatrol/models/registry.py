@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from distpatrol.config.schema import EnvConfig
 from distpatrol.models.knn import RadialKNNEstimator
 from distpatrol.models.myopic import MyopicEstimator
 
@@ -20,6 +21,7 @@ def make_estimator(
     gp_alpha: float = 1e-3,
     model=None,
     vae_samples: int = 16,
+    vae_keep_measured: bool = False,
     seed: int = 0,
 ):
     """The estimator `name` for B lakes sharing the water `mask`.
@@ -33,6 +35,7 @@ def make_estimator(
         gp_alpha: GP noise added to the kernel diagonal.
         model: the trained `VAEUNet` that "vae_unet" runs (required for it).
         vae_samples: prior samples averaged per VAE prediction (the authors': 1; configs/reference.yaml).
+        vae_keep_measured: the VAE's estimate takes the measured value at measured cells (the authors': no).
         seed: seed of the VAE's noise.
 
     The GP (scikit-learn, the `baselines` extra) and the VAE (torch) are imported only when asked for.
@@ -50,5 +53,13 @@ def make_estimator(
             raise ValueError("estimator 'vae_unet' needs a trained VAEUNet: pass model=")
         from distpatrol.models.vae_unet import VAEUNetEstimator
 
-        return VAEUNetEstimator(model, mask, batch, samples=vae_samples, seed=seed)
+        return VAEUNetEstimator(model, mask, batch, samples=vae_samples, keep_measured=vae_keep_measured, seed=seed)
     raise ValueError(f"unknown estimator {name!r}; known: {', '.join(ESTIMATORS)}")
+
+
+def estimator_options(env: EnvConfig) -> dict:
+    """The `make_estimator` keywords that `env` sets."""
+    return dict(
+        radius=env.estimator_radius, knn_radius=env.knn_radius, vae_samples=env.vae_samples,
+        vae_keep_measured=env.vae_keep_measured and not env.dynamic,
+    )

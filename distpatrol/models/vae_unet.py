@@ -192,7 +192,8 @@ class VAEUNetEstimator:
     afterwards), and caches the map until the next `update` or `reset`. With
     ``samples=1`` (the authors' setting) each map is one prior draw; with more it is their mean,
     and `std` holds their spread as an uncertainty map. Measured cells keep the network's value,
-    as the authors' (spec §4.4). Land is 0.
+    as the authors' (spec §4.4), unless ``keep_measured``: then they take their latest measured value,
+    with no spread. Land is 0.
 
     Examples:
         >>> est = VAEUNetEstimator(VAEUNet(width=4), np.ones((20, 24), bool), batch=2)
@@ -203,11 +204,15 @@ class VAEUNetEstimator:
 
     name = "vae_unet"
 
-    def __init__(self, model: VAEUNet, mask: np.ndarray, batch: int, *, samples: int = 1, seed: int = 0):
+    def __init__(
+        self, model: VAEUNet, mask: np.ndarray, batch: int, *, samples: int = 1, keep_measured: bool = False,
+        seed: int = 0,
+    ):
         self.model = model
         self.mask = np.asarray(mask, dtype=bool)
         self.batch = batch
         self.samples = samples
+        self.keep_measured = keep_measured
         self.sample_map = SampleMap(self.mask, batch)
         """The visit mask and sample map fed to the network."""
         self.std = np.zeros((batch, *self.mask.shape), dtype=np.float32)
@@ -250,6 +255,9 @@ class VAEUNetEstimator:
                     mean, std = self.model.imagine(obs, self.samples, self._mask, self._generator)
             finally:
                 self.model.train(training)
-            self._estimate = mean.cpu().numpy()
-            self.std = std.cpu().numpy()
+            self._estimate, self.std = mean.cpu().numpy(), std.cpu().numpy()
+            if self.keep_measured:  # a measured cell's value is known: no spread there
+                visited = self.sample_map.visited
+                self._estimate[visited] = self.sample_map.predict()[visited]
+                self.std[visited] = 0.0
         return self._estimate

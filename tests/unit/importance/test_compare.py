@@ -198,7 +198,7 @@ def test_missions_longer_than_the_vae_was_trained_on_are_warned_of(tmp_path):
     assert "[models] warning: vae_unet was trained on missions of 5 steps" in log.getvalue()
     text = (tmp_path / "out" / "tables.md").read_text()
     assert "**warning**: vae_unet was trained" in text
-    assert summary["vae_samples"] == 16 and f"- VAE-UNet: {weights}, its estimate the mean of 16 prior draw(s)" in text
+    assert summary["vae_samples"] == 16 and f"- VAE-UNet: {weights}, its estimate the mean of 16 prior draw(s), the measured value at measured cells" in text
 
 
 def test_no_warning_within_the_vae_range(compared):

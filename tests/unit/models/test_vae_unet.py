@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from distpatrol.maps import random_lake
-from distpatrol.models.registry import make_estimator
+from distpatrol.models.registry import estimator_options, make_estimator
 from distpatrol.models.vae_unet import WIDTHS, Gaussian, VAEUNet, VAEUNetEstimator
 
 
@@ -115,6 +115,31 @@ def test_predict_is_cached_seeded_and_restores_the_training_mode():
     np.testing.assert_array_equal(first, est_b.predict())  # same seed, same draw
     est_a.update(cell[None, :, 0], cell[None, :, 1], np.array([[0.8]]), np.ones((1, 1), bool))
     assert not np.array_equal(est_a.predict(), first)  # a new update draws new noise
+
+
+def test_kept_measurements_replace_the_network_at_measured_cells_only():
+    lake = random_lake(2, (20, 20))
+    net = VAEUNet(width=4)
+    network, kept = (VAEUNetEstimator(net, lake.mask, 2, samples=4, keep_measured=k, seed=1) for k in (False, True))
+    cells = lake.water_cells[:3]
+    for est in (network, kept):
+        est.update(np.tile(cells[:, 0], (2, 1)), np.tile(cells[:, 1], (2, 1)), np.array([[0.9, 0.1, 0.4]] * 2),
+                   np.array([[True, True, True], [True, False, False]]))
+    a, b = network.predict(), kept.predict()
+    measured = kept.visited
+    assert measured.sum() == 4
+    np.testing.assert_array_equal(b[measured], np.array([0.9, 0.1, 0.4, 0.9], np.float32))
+    np.testing.assert_array_equal(b[~measured], a[~measured])  # the same draws elsewhere
+    assert not np.allclose(a[measured], b[measured])
+    assert np.all(kept.std[measured] == 0.0) and (kept.std > 0).sum() == 2 * lake.mask.sum() - 4  # spread elsewhere
+
+
+@pytest.mark.parametrize(("dynamic", "kept"), [(False, True), (True, False)])
+def test_measurements_are_kept_on_static_ground_truths_only(dynamic, kept):
+    from distpatrol.config.schema import EnvConfig
+
+    assert estimator_options(EnvConfig(dynamic=dynamic))["vae_keep_measured"] is kept
+    assert estimator_options(EnvConfig(dynamic=False, vae_keep_measured=False))["vae_keep_measured"] is False
 
 
 def test_registry_needs_a_model_for_vae():
