@@ -111,6 +111,8 @@ def build_parser() -> argparse.ArgumentParser:
     vt.add_argument("--data", type=Path, required=True, help="dataset folder of `distpatrol vae dataset`")
     vt.add_argument("--epochs", type=int, default=None, help="epochs in all; None = vae.epochs")
     vt.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"), help="torch device")
+    vt.add_argument("--init", type=Path, default=None,
+                    help="VAE-UNet weights to start from (e.g. another lake's vae.safetensors); None = random")
     vt.add_argument("-o", "--out", type=Path, default=None, help="run folder; an existing run is continued (default: <run.out_dir>/vae/<timestamp>)")
     vt.set_defaults(func=_cmd_vae_train)
     vu = vae_sub.add_parser("tune", help="TPE search of lr and the loss weights on validation MSE (needs the tune extra)", formatter_class=_formatter)
@@ -526,7 +528,7 @@ def _cmd_vae_train(args: argparse.Namespace) -> int:
     out = _run_folder(cfg, args.out, "vae")
     print(f"[vae train] {args.data} -> {out}", file=sys.stderr)
     try:
-        result = train_vae(cfg, args.data, out, epochs=args.epochs, device=args.device, make_progress=Progress,
+        result = train_vae(cfg, args.data, out, epochs=args.epochs, device=args.device, init=args.init, make_progress=Progress,
                            log=lambda line: print(line, file=sys.stderr, flush=True))
     except (DatasetError, TrainingError) as err:
         print(f"distpatrol: error: {err}", file=sys.stderr)

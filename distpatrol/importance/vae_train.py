@@ -46,10 +46,15 @@ def train_vae(
     *,
     epochs: int | None = None,
     device: str = "auto",
+    init: Path | None = None,
     make_progress: Callable[[str, int], Any] | None = None,
     log: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Train for `epochs` (default vae.epochs) on the dataset in `data`, writing the run folder `out`.
+
+    `init`: a VAE-UNet file to start from instead of random weights (of vae.width, trained on maps of
+    the dataset's shape; the optimizer starts afresh), as when a model learnt on one lake is taught
+    another. The file's sha256 joins the run's settings, so a continued run names the same file.
 
     `out` receives config.yaml, vae.safetensors (best validation MSE; its info holds benchmark,
     map_shape, epoch, val_mse, perceptual, width and the hyper-parameters), last.safetensors with
@@ -58,7 +63,7 @@ def train_vae(
     settings it continues after its last finished epoch (so `epochs` counts from the run's start).
 
     Raises:
-        TrainingError: `out` holds a run of other data or settings.
+        TrainingError: `out` holds a run of other data or settings, or `init` does not fit them.
         DatasetError: `data` is not a finished dataset folder.
     """
     out = Path(out)
@@ -73,6 +78,8 @@ def train_vae(
                          batch_size=vae.batch_size, seed=vae.seed, device=pick_device(device))
     settings = {"dataset": _digest(train.manifest["settings"]), "width": vae.width, "hyper": dataclasses.asdict(hyper),
                 "batch_size": vae.batch_size, "perceptual": vae.perceptual, "seed": vae.seed}
+    if init is not None:
+        settings["init"] = _start_from(Path(init), trainer, train.manifest["map"]["shape"])
     state = _resume(out, settings, trainer)
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.yaml").write_text(dump_config(cfg))
@@ -81,7 +88,8 @@ def train_vae(
     progress = make_progress("vae train", batches * max(epochs - state["epoch"], 0)) if make_progress else None
     info = {"benchmark": benchmark, "map": train.manifest["map"]["name"], "map_shape": train.manifest["map"]["shape"],
             "perceptual": trainer.loss.perceptual_name, "width": vae.width, **dataclasses.asdict(hyper),
-            "dataset": settings["dataset"], "train_samples": len(train), "mission_steps": train.manifest["mission_steps"]}
+            "dataset": settings["dataset"], "train_samples": len(train), "mission_steps": train.manifest["mission_steps"],
+            **({"init": str(init), "init_sha256": settings["init"]} if init is not None else {})}
     for epoch in range(first, epochs + 1):
         done = (epoch - first) * batches
 
@@ -132,6 +140,20 @@ def _resume(out: Path, settings: dict[str, Any], trainer: VAETrainer) -> dict[st
     trainer.model.load_state_dict(model.state_dict())
     load_optimizer(trainer.optimizer, out / OPTIMIZER[0], out / OPTIMIZER[1])
     return state
+
+
+def _start_from(path: Path, trainer: VAETrainer, map_shape: list[int]) -> str:
+    """Load the weights of the VAE-UNet file at `path` into the trainer's model; returns the file's sha256."""
+    try:
+        model, info = load_vae(path, trainer.device)
+    except (FileNotFoundError, ValueError) as err:
+        raise TrainingError(f"--init: {err}") from err
+    if model.width != trainer.model.width:
+        raise TrainingError(f"--init: {path} has width {model.width}, vae.width is {trainer.model.width}")
+    if list(info.get("map_shape", map_shape)) != list(map_shape):
+        raise TrainingError(f"--init: {path} was trained on {info['map_shape']} maps, the dataset's are {list(map_shape)}")
+    trainer.model.load_state_dict(model.state_dict())
+    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def _pictures(out: Path, trainer: VAETrainer, state: dict[str, Any], benchmark: str) -> dict[str, str]:

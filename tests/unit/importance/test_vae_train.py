@@ -17,7 +17,7 @@ from distpatrol.importance.trainer import PAPER_LR, VAEHyper
 from distpatrol.importance.vae_train import TrainingError, train_vae
 from distpatrol.launch.envs import make_vec_env
 from distpatrol.models.registry import make_estimator
-from distpatrol.models.vae_checkpoint import load_vae
+from distpatrol.models.vae_checkpoint import load_vae, save_vae
 from distpatrol.models.vae_loss import PAPER_WEIGHTS
 
 TINY = ["env.map=random:3:24x32", "vae.snapshots=3", "vae.mission_steps=12", "vae.dataset_agents=3",
@@ -105,6 +105,36 @@ def test_other_settings_or_folders_are_refused(cfg, data, run, tmp_path):
         train_vae(cfg, data, tmp_path, epochs=1, device="cpu")
     with pytest.raises(DatasetError, match="no manifest.json"):
         train_vae(cfg, tmp_path / "nowhere", tmp_path / "run", epochs=1, device="cpu")
+
+
+def test_a_run_can_start_from_another_runs_weights(cfg, data, run, tmp_path, monkeypatch):
+    from distpatrol.importance import vae_train
+
+    out, _ = run
+    init = out / "vae.safetensors"
+    seen = []
+    original = vae_train.VAETrainer.train_epoch
+
+    def spy(self, *args, **kwargs):
+        seen.append({k: v.clone() for k, v in self.model.state_dict().items()})
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(vae_train.VAETrainer, "train_epoch", spy)
+    taught = tmp_path / "taught"
+    train_vae(cfg, data, taught, epochs=1, device="cpu", init=init)
+    start, given = seen[0], load_vae(init)[0].state_dict()
+    assert start.keys() == given.keys() and all(torch.equal(start[k], given[k]) for k in given)
+    state = json.loads((taught / "state.json").read_text())
+    assert state["settings"]["init"] == load_vae(taught / "vae.safetensors")[1]["init_sha256"]
+    with pytest.raises(TrainingError, match="other init"):  # continued with no --init, or another file
+        train_vae(cfg, data, taught, epochs=2, device="cpu")
+    with pytest.raises(TrainingError, match="--init: .* has width 4, vae.width is 8"):
+        train_vae(with_overrides(cfg, ["vae.width=8"]), data, tmp_path / "wide", epochs=1, device="cpu", init=init)
+    other = save_vae(load_vae(init)[0], tmp_path / "other.safetensors", info={"map_shape": [16, 16]})
+    with pytest.raises(TrainingError, match=r"--init: .* was trained on \[16, 16\] maps, the dataset's are \[24, 32\]"):
+        train_vae(cfg, data, tmp_path / "elsewhere", epochs=1, device="cpu", init=other)
+    with pytest.raises(TrainingError, match="--init: no VAE-UNet weights"):
+        train_vae(cfg, data, tmp_path / "none", epochs=1, device="cpu", init=tmp_path / "missing.safetensors")
 
 
 def test_null_hyper_parameters_take_table_3(cfg):
