@@ -86,7 +86,7 @@ class EnvConfig:
     vae_samples: int = param(16, ge=1, le=64)
     """VAE-UNet: prior samples averaged per prediction, their spread kept as an uncertainty map (the authors': 1, so their estimate is one random draw)."""
     vae_keep_measured: bool = True
-    """VAE-UNet: measured cells take their latest measured value where the ground truth is static (not with env.dynamic, whose old measurements go stale); the authors keep the network's value everywhere."""
+    """VAE-UNet: measured cells take their latest measured value where that value is exact and stays so (no measurement_noise, no env.dynamic: its old measurements go stale); the authors keep the network's value everywhere."""
     measurement_noise: float = param(0.0, ge=0.0)
     """Standard deviation of Gaussian noise added to each measurement (clipped to [0, 1])."""
 

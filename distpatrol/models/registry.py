@@ -58,8 +58,8 @@ def make_estimator(
 
 
 def estimator_options(env: EnvConfig) -> dict:
-    """The `make_estimator` keywords that `env` sets."""
+    """The `make_estimator` keywords that `env` sets: measured values are kept only where they are exact and stay so."""
     return dict(
         radius=env.estimator_radius, knn_radius=env.knn_radius, vae_samples=env.vae_samples,
-        vae_keep_measured=env.vae_keep_measured and not env.dynamic,
+        vae_keep_measured=env.vae_keep_measured and not env.dynamic and env.measurement_noise == 0,
     )

@@ -134,11 +134,11 @@ def test_kept_measurements_replace_the_network_at_measured_cells_only():
     assert np.all(kept.std[measured] == 0.0) and (kept.std > 0).sum() == 2 * lake.mask.sum() - 4  # spread elsewhere
 
 
-@pytest.mark.parametrize(("dynamic", "kept"), [(False, True), (True, False)])
-def test_measurements_are_kept_on_static_ground_truths_only(dynamic, kept):
+@pytest.mark.parametrize(("dynamic", "noise", "kept"), [(False, 0.0, True), (True, 0.0, False), (False, 0.05, False)])
+def test_measurements_are_kept_where_exact_on_static_ground_truths_only(dynamic, noise, kept):
     from distpatrol.config.schema import EnvConfig
 
-    assert estimator_options(EnvConfig(dynamic=dynamic))["vae_keep_measured"] is kept
+    assert estimator_options(EnvConfig(dynamic=dynamic, measurement_noise=noise))["vae_keep_measured"] is kept
     assert estimator_options(EnvConfig(dynamic=False, vae_keep_measured=False))["vae_keep_measured"] is False
 
 
