@@ -2,17 +2,20 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
 
-from distpatrol.config.schema import VAEConfig
-from distpatrol.importance.dataset import DatasetError
+from distpatrol.config.schema import EnvConfig, VAEConfig
+from distpatrol.importance.dataset import DatasetError, DatasetSpec
 from distpatrol.importance.dataset_split import DatasetSplit
 from distpatrol.importance.missions import BENCHMARKS
+from distpatrol.models.registry import estimator_options
 from distpatrol.models.vae_loss import PAPER_WEIGHTS
 from distpatrol.models.vae_step import VAEUpdate
 from distpatrol.models.vae_unet import VAEUNet
@@ -54,8 +57,9 @@ class VAETrainer:
 
     Each epoch visits every training sample once in an order drawn from (seed, epoch), with the
     posterior noise seeded the same way, so an epoch is reproducible whether or not the run was
-    resumed. A last batch of one sample is skipped (BatchNorm needs two). `validate` runs the prior
-    branch in eval mode with a fixed noise seed, as the estimator does at inference.
+    resumed. A last batch of one sample is skipped (BatchNorm needs two). `validate` scores the
+    estimate the workers use (`samples` prior draws, measured values kept with `keep_measured`), in eval
+    mode with a fixed noise seed.
     """
 
     def __init__(
@@ -69,6 +73,8 @@ class VAETrainer:
         batch_size: int,
         seed: int,
         device: torch.device,
+        samples: int = 1,
+        keep_measured: bool = False,
     ):
         if len(val) == 0:
             raise DatasetError("the dataset has no validation ground truths; make one with --val >= 1")
@@ -79,6 +85,8 @@ class VAETrainer:
         self.batch_size = batch_size
         self.seed = seed
         self.device = device
+        self.samples, self.keep_measured = samples, keep_measured
+        """The estimate that `validate` and `predict` score: the workers' (`VAEUNet.estimate`)."""
         self._mask = self.update.mask
 
     def train_epoch(self, epoch: int, on_batch: Callable[[int, float], None] | None = None) -> dict[str, float]:
@@ -106,19 +114,20 @@ class VAETrainer:
                 "seconds": time.perf_counter() - t0}
 
     def predict(self, obs: np.ndarray, generator_seed: int | None = None) -> np.ndarray:
-        """Prior-branch predictions (n, H, W) of observations (n, 2, H, W), in eval mode, masked to water."""
+        """The estimate (n, H, W) of observations (n, 2, H, W) that `validate` scores, in eval mode, masked to water."""
         generator = torch.Generator(self.device).manual_seed(self.seed if generator_seed is None else generator_seed)
         training = self.model.training
         self.model.eval()
         try:
             with torch.inference_mode():
-                mean, _ = self.model.imagine(torch.from_numpy(obs).to(self.device), 1, self._mask, generator)
+                mean, _ = self.model.estimate(torch.from_numpy(obs).to(self.device), self.samples, self._mask, generator,
+                                              self.keep_measured)
         finally:
             self.model.train(training)
         return mean.cpu().numpy()
 
     def validate(self) -> float:
-        """MSE over the water cells of every validation sample, one prior draw each (fixed noise seed)."""
+        """MSE over the water cells of every validation sample, of the workers' estimate (fixed noise seed)."""
         generator = torch.Generator(self.device).manual_seed(self.seed)
         water = torch.from_numpy(self.val.mask).to(self.device)
         total, count = 0.0, 0
@@ -127,11 +136,19 @@ class VAETrainer:
             for start in range(0, len(self.val), self.batch_size):
                 obs, truth = (torch.from_numpy(a).to(self.device)
                               for a in self.val.batch(np.arange(start, min(start + self.batch_size, len(self.val)))))
-                mean, _ = self.model.imagine(obs, 1, self._mask, generator)
+                mean, _ = self.model.estimate(obs, self.samples, self._mask, generator, self.keep_measured)
                 total += float(((mean - truth) ** 2)[:, water].sum())
                 count += len(obs) * int(water.sum())
         self.model.train()
         return total / count
+
+
+def validation_estimate(env: EnvConfig, train: DatasetSplit) -> dict[str, Any]:
+    """`VAETrainer`'s samples and keep_measured: the run's env settings, measured values kept only where the
+    dataset's are exact and static (`estimator_options`)."""
+    data = DatasetSpec.from_settings(train.manifest["settings"]).env
+    options = estimator_options(dataclasses.replace(env, dynamic=data.dynamic, measurement_noise=data.measurement_noise))
+    return {"samples": options["vae_samples"], "keep_measured": options["vae_keep_measured"]}
 
 
 def _given(value: float | None, default: float) -> float:

@@ -19,7 +19,7 @@ from distpatrol.config.schema import ExperimentConfig
 from distpatrol.importance.dataset_split import DatasetSplit
 from distpatrol.importance.files import write_atomic, write_json
 from distpatrol.importance.optimizer_state import load_optimizer, save_optimizer
-from distpatrol.importance.trainer import VAEHyper, VAETrainer, pick_device
+from distpatrol.importance.trainer import VAEHyper, VAETrainer, pick_device, validation_estimate
 from distpatrol.models.vae_checkpoint import load_vae, save_vae
 from distpatrol.models.vae_unet import VAEUNet
 from distpatrol.viz.vae import render_vae_curves, render_vae_examples
@@ -74,10 +74,11 @@ def train_vae(
     hyper = VAEHyper.resolve(vae, benchmark)
     torch.set_num_threads(vae.threads)
     torch.manual_seed(vae.seed)
+    estimate = validation_estimate(cfg.env, train)
     trainer = VAETrainer(model=VAEUNet(width=vae.width), hyper=hyper, perceptual=vae.perceptual, train=train, val=val,
-                         batch_size=vae.batch_size, seed=vae.seed, device=pick_device(device))
+                         batch_size=vae.batch_size, seed=vae.seed, device=pick_device(device), **estimate)
     settings = {"dataset": _digest(train.manifest["settings"]), "width": vae.width, "hyper": dataclasses.asdict(hyper),
-                "batch_size": vae.batch_size, "perceptual": vae.perceptual, "seed": vae.seed}
+                "batch_size": vae.batch_size, "perceptual": vae.perceptual, "seed": vae.seed, "estimate": estimate}
     if init is not None:
         settings["init"] = _start_from(Path(init), trainer, train.manifest["map"]["shape"])
     state = _resume(out, settings, trainer)
@@ -89,6 +90,7 @@ def train_vae(
     info = {"benchmark": benchmark, "map": train.manifest["map"]["name"], "map_shape": train.manifest["map"]["shape"],
             "perceptual": trainer.loss.perceptual_name, "width": vae.width, **dataclasses.asdict(hyper),
             "dataset": settings["dataset"], "train_samples": len(train), "mission_steps": train.manifest["mission_steps"],
+            "val_estimate": estimate,
             **({"init": str(init), "init_sha256": settings["init"]} if init is not None else {})}
     for epoch in range(first, epochs + 1):
         done = (epoch - first) * batches

@@ -14,7 +14,7 @@ import yaml
 from distpatrol.config.schema import ExperimentConfig
 from distpatrol.importance.dataset_split import DatasetSplit
 from distpatrol.importance.files import write_atomic, write_json
-from distpatrol.importance.trainer import VAEHyper, VAETrainer, pick_device
+from distpatrol.importance.trainer import VAEHyper, VAETrainer, pick_device, validation_estimate
 from distpatrol.models.vae_unet import VAEUNet
 
 #: The authors' search space (spec §4.8): name -> (low, high, log scale). The names are the `vae` config keys.
@@ -58,12 +58,13 @@ def tune_vae(
     benchmark = train.manifest["benchmark"]
     torch.set_num_threads(vae.threads)
     dev = pick_device(device)
+    estimate = validation_estimate(cfg.env, train)
 
     def objective(trial) -> float:
         hyper = VAEHyper(**{k: trial.suggest_float(k, lo, hi, log=lg) for k, (lo, hi, lg) in SPACE.items()})
         torch.manual_seed(vae.seed)
         trainer = VAETrainer(model=VAEUNet(width=vae.width), hyper=hyper, perceptual=vae.perceptual, train=train,
-                             val=val, batch_size=vae.batch_size, seed=vae.seed, device=dev)
+                             val=val, batch_size=vae.batch_size, seed=vae.seed, device=dev, **estimate)
         best = float("inf")
         for epoch in range(1, epochs + 1):
             trainer.train_epoch(epoch)

@@ -166,6 +166,22 @@ class VAEUNet(nn.Module):
             draws = draws * mask
         return draws.mean(dim=0), draws.std(dim=0, correction=0)
 
+    def estimate(
+        self,
+        obs: torch.Tensor,
+        samples: int = 1,
+        mask: torch.Tensor | None = None,
+        generator: torch.Generator | None = None,
+        keep_measured: bool = False,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """`imagine`'s mean and std; with `keep_measured`, each measured cell (obs channel 0) takes its measured
+        value (channel 1) and no spread."""
+        mean, std = self.imagine(obs, samples, mask, generator)
+        if keep_measured:
+            measured = obs[:, 0] > 0
+            mean, std = torch.where(measured, obs[:, 1], mean), std.masked_fill(measured, 0.0)
+        return mean, std
+
     def _head(self, x: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
         out = torch.sigmoid(self.head(x))[:, 0]
         return out if mask is None else out * mask
@@ -252,12 +268,8 @@ class VAEUNetEstimator:
             try:
                 with torch.inference_mode():
                     obs = torch.from_numpy(self.observation()).to(self._device)
-                    mean, std = self.model.imagine(obs, self.samples, self._mask, self._generator)
+                    mean, std = self.model.estimate(obs, self.samples, self._mask, self._generator, self.keep_measured)
             finally:
                 self.model.train(training)
             self._estimate, self.std = mean.cpu().numpy(), std.cpu().numpy()
-            if self.keep_measured:  # a measured cell's value is known: no spread there
-                visited = self.sample_map.visited
-                self._estimate[visited] = self.sample_map.predict()[visited]
-                self.std[visited] = 0.0
         return self._estimate

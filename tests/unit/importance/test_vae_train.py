@@ -13,7 +13,8 @@ from distpatrol.config.load import load_config, with_overrides
 from distpatrol.config.schema import ExperimentConfig
 from distpatrol.importance.dataset import DatasetError, DatasetSpec, build_dataset
 from distpatrol.importance.optimizer_state import load_optimizer, save_optimizer
-from distpatrol.importance.trainer import PAPER_LR, VAEHyper
+from distpatrol.importance.dataset_split import DatasetSplit
+from distpatrol.importance.trainer import PAPER_LR, VAEHyper, VAETrainer, validation_estimate
 from distpatrol.importance.vae_train import TrainingError, train_vae
 from distpatrol.launch.envs import make_vec_env
 from distpatrol.models.registry import make_estimator
@@ -135,6 +136,35 @@ def test_a_run_can_start_from_another_runs_weights(cfg, data, run, tmp_path, mon
         train_vae(cfg, data, tmp_path / "elsewhere", epochs=1, device="cpu", init=other)
     with pytest.raises(TrainingError, match="--init: no VAE-UNet weights"):
         train_vae(cfg, data, tmp_path / "none", epochs=1, device="cpu", init=tmp_path / "missing.safetensors")
+
+
+def test_validation_scores_the_workers_estimate(cfg, data, run, tmp_path):
+    out, _ = run
+    train, val = DatasetSplit(data, "train"), DatasetSplit(data, "val")
+    assert validation_estimate(cfg.env, train) == {"samples": 16, "keep_measured": True}  # static, noise-free data
+    assert validation_estimate(with_overrides(cfg, ["env.vae_samples=3", "env.vae_keep_measured=false"]).env, train) == {
+        "samples": 3, "keep_measured": False}
+    assert load_vae(out / "vae.safetensors")[1]["val_estimate"] == {"samples": 16, "keep_measured": True}
+    model = load_vae(out / "vae.safetensors")[0]
+    obs, truth = val.batch(np.arange(len(val)))
+    water = val.mask
+    scores = {}
+    for samples, keep in ((1, False), (16, False), (16, True)):
+        trainer = VAETrainer(model=model, hyper=VAEHyper.resolve(cfg.vae, "algae_bloom"), perceptual=cfg.vae.perceptual,
+                             train=train, val=val, batch_size=64, seed=0, device=torch.device("cpu"), samples=samples,
+                             keep_measured=keep)
+        estimate = trainer.predict(obs, generator_seed=0)
+        measured = obs[:, 0] > 0
+        assert measured.any()
+        if keep:  # measured cells score their measured value
+            np.testing.assert_array_equal(estimate[measured], obs[:, 1][measured])
+        else:
+            assert not np.array_equal(estimate[measured], obs[:, 1][measured])
+        scores[samples, keep] = trainer.validate()
+        assert scores[samples, keep] == pytest.approx(float(((estimate - truth) ** 2)[:, water].mean()), rel=1e-5)
+    assert len(set(scores.values())) == 3
+    with pytest.raises(TrainingError, match="other estimate"):  # best epochs scored on another estimate
+        train_vae(with_overrides(cfg, ["env.vae_samples=1"]), data, out, epochs=3, device="cpu")
 
 
 def test_null_hyper_parameters_take_table_3(cfg):
