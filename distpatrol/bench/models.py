@@ -66,8 +66,8 @@ def bench_models(
                 _timed_update(make, rec, 0, int(at[min(samples)][0]))  # warm-up (first torch pass, imports)
                 times = {m: [_timed_update(make, rec, i, int(s)) for i, s in enumerate(at[m])] for m in samples}
                 ms[name] = {str(m): round(float(np.median(t)), 4) for m, t in times.items()}
-        draws = cfg.env.vae_samples
-        rates = {f"threads_{n}": {f"batch_{b}": round(_vae_rate(model, rec, b, n, seconds, draws), 1) for b in VAE_BATCHES}
+        options = estimator_options(cfg.env)
+        rates = {f"threads_{n}": {f"batch_{b}": round(_vae_rate(model, rec, b, n, seconds, options), 1) for b in VAE_BATCHES}
                  for n in VAE_THREADS}
     finally:
         torch.set_num_threads(previous)
@@ -133,11 +133,11 @@ def _timed_update(make, rec: Recording, i: int, step: int) -> float:
     return 1000 * (time.perf_counter() - t0)
 
 
-def _vae_rate(model: VAEUNet, rec: Recording, batch: int, threads: int, seconds: float, samples: int) -> float:
-    """Maps/s of VAEUNetEstimator.predict (`samples` prior draws a map) over `batch` lakes holding the first half of
-    mission 0, with `threads` threads."""
+def _vae_rate(model: VAEUNet, rec: Recording, batch: int, threads: int, seconds: float, options: dict) -> float:
+    """Maps/s of VAEUNetEstimator.predict (made with the env's `estimator_options`) over `batch` lakes holding the
+    first half of mission 0, with `threads` threads."""
     torch.set_num_threads(threads)
-    est = make_estimator("vae_unet", rec.mask, batch, model=model, vae_samples=samples)
+    est = make_estimator("vae_unet", rec.mask, batch, model=model, **options)
     for t in range(len(rec.updates) // 2):
         est.update(*(np.repeat(a, batch, axis=0) for a in _lake(rec, t, 0)))
     est.predict()
