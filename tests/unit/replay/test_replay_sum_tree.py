@@ -84,11 +84,13 @@ class PrioritizedReplayMachine(RuleBasedStateMachine):
         if not hasattr(self, "q"):
             return
         tree = self.sampler.tree
-        np.testing.assert_array_equal(tree.leaves, self.q)
+        # numpy's vectorised power may differ from the model's scalar ** by an ulp: equal to 1e-12, zeros exactly
+        np.testing.assert_allclose(tree.leaves, self.q, rtol=1e-12, atol=0)
+        np.testing.assert_array_equal(tree.leaves == 0, self.q == 0)
         np.testing.assert_allclose(tree.total, self.q.sum(), rtol=1e-12)
         np.testing.assert_allclose(tree.sums, tree.grid.sum(axis=1), rtol=1e-12)
         positive = self.q[self.q > 0]
-        assert tree.min_positive == (positive.min() if len(positive) else np.inf)
+        assert tree.min_positive == pytest.approx(positive.min() if len(positive) else np.inf, rel=1e-12)
         np.testing.assert_array_equal(self.writer.generation, self.generation)
 
 
