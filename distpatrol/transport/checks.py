@@ -11,6 +11,8 @@ import math
 
 import numba
 import numpy as np
+from numba.core import cgutils, types
+from numba.extending import intrinsic
 
 #: What cells_fault and step_batch_fault return: OK, or the first array (in this order) with a bad value.
 OK, POSITIONS, TRAIL, LAKES, ACTIONS, REWARDS = range(6)
@@ -22,8 +24,29 @@ NOT_CANONICAL, TRUNCATED = 10, 11
 SPAN_LAKES, SPAN_FIRST, SPAN_POSITIONS, SPAN_ACTIVE, SPAN_TRAIL, SPAN_ACTIONS, SPAN_REWARDS, SPAN_TERMINATED, SPAN_VALID = range(9)
 
 
+@intrinsic
+def _address(typingctx, address):  # pragma: no cover - compiled
+    """The integer `address` as a void pointer."""
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], cgutils.voidptr_t)
+
+    return types.voidptr(address), codegen
+
+
 @numba.njit(cache=True, nogil=True)
-def canonical_step_fault(data, template, pieces, spans, height, width, max_lakes):  # pragma: no cover - compiled
+def _unowned(array):  # pragma: no cover - compiled
+    """A view of C-contiguous `array` without its reference count, for the compiled helpers it is passed to.
+
+    Compiled code counts every array it is handed with two atomic operations per call, most of what a
+    small helper costs. The caller keeps `array` alive while the view is in use: an argument, or a
+    view of an array it returns.
+    """
+    return numba.carray(_address(array.ctypes.data), array.shape, array.dtype)
+
+
+@numba.njit(cache=True, nogil=True)
+def canonical_step_fault(message, constants, pieces, spans, height, width, max_lakes):  # pragma: no cover - compiled
     """Check a StepBatch message in one canonical layout straight from its bytes; a code as the msgpack path meets it.
 
     `pieces` rows are (offset in the message, start, stop in `template`) of the constant bytes; `spans`
@@ -31,8 +54,10 @@ def canonical_step_fault(data, template, pieces, spans, height, width, max_lakes
     constant byte differs, TRUNCATED for a prefix of the constants shorter than the layout (never
     reading past `data`), else the field-by-field order's first fault: the state's active bools; then
     the cells, lakes and actions before first's bools; the rewards before terminated's and valid's.
+    The helpers get unowned views (`_unowned`) of the message and the constants.
     """
-    fault = _consts_fault(data, template, pieces)
+    data, template, spans = _unowned(message), _unowned(constants), _unowned(spans)
+    fault = _consts_fault(data, template, _unowned(pieces))
     if fault != OK:
         return fault
     if spans[SPAN_VALID, 1] > len(data):
@@ -56,10 +81,11 @@ def canonical_step_fault(data, template, pieces, spans, height, width, max_lakes
 
 
 @numba.njit(cache=True, nogil=True)
-def canonical_priorities_fault(data, template, pieces, spans):  # pragma: no cover - compiled
+def canonical_priorities_fault(message, constants, pieces, spans):  # pragma: no cover - compiled
     """canonical_step_fault for a priority update (spans: index, generation, priorities): NOT_CANONICAL, TRUNCATED,
     else the msgpack path's first fault: INDEX (one below 0), NON_FINITE or NEGATIVE priorities, GENERATION."""
-    fault = _consts_fault(data, template, pieces)
+    data, spans = _unowned(message), _unowned(spans)
+    fault = _consts_fault(data, _unowned(constants), _unowned(pieces))
     if fault != OK:
         return fault
     if spans[2, 1] > len(data):

@@ -282,14 +282,21 @@ def _walk(data, max_bin):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def _walk_map(data, max_bin, lo, n_top, field_of, state_key, n_fields):  # pragma: no cover - compiled
+def _walk_map(message, max_bin, lo, n_top, field_of, state_key, n_fields):  # pragma: no cover - compiled
     """`_walk` for a message whose top-level keys are the key table's rows lo..lo+n_top: field_of[k] is the array
-    of top key k (-1: none), state_key the one holding the state map (-1: none), n_fields the arrays."""
-    info = np.full(n_top + _N_STATE + n_fields * _COLUMNS, -1, np.int64)
-    top, state = info[:n_top], info[n_top : n_top + _N_STATE]
-    table = info[n_top + _N_STATE :].reshape((n_fields, _COLUMNS))
+    of top key k (-1: none), state_key the one holding the state map (-1: none), n_fields the arrays.
+
+    The helpers get unowned views (`checks._unowned`) of the message and of one scratch array: info, then
+    the stack; info, a view of the scratch that every exit returns, keeps it alive.
+    """
+    size = n_top + _N_STATE + n_fields * _COLUMNS
+    scratch = np.full(size + 3 * MAX_DEPTH, -1, np.int64)
+    info = scratch[:size]
+    data, room = checks._unowned(message), checks._unowned(scratch)
+    top, state = room[:n_top], room[n_top : n_top + _N_STATE]
+    table = room[n_top + _N_STATE : size].reshape((n_fields, _COLUMNS))
     table[:, 1:] = 0
-    stack = np.empty((3, MAX_DEPTH), np.int64)
+    stack = room[size:].reshape((3, MAX_DEPTH))
     kind, count, at = _head(data, 0)
     if kind != _MAP or count > np.uint64(MAX_MAP):
         return MALFORMED, 0, info
@@ -406,12 +413,15 @@ def _values_fault(data, spans, taken, height, width, max_lakes):  # pragma: no c
 
 
 @numba.njit(cache=True, nogil=True)
-def _judge(data, info, unknown, kind, dtypes, shapes, ndims, itemsizes, version, height, width,
+def _judge(message, walked, unknown, kind, dtypes, shapes, ndims, itemsizes, version, height, width,
           max_lakes):  # pragma: no cover - compiled
     """(code, which) of a walked StepBatch in the msgpack path's order: the version, kind, keys, the three ints
     (which: 0..2), the state map and its keys (which: -2), the row count and the state's arrays, then the other arrays (their
     values taken so far checked first at a fault there), then the values; which names the array (FIELDS), else -1.
-    OK: every array is where info says, with `which` rows."""
+    OK: every array is where info says, with `which` rows. The helpers get unowned views of the arguments."""
+    data, info, kind = checks._unowned(message), checks._unowned(walked), checks._unowned(kind)
+    dtypes, shapes, ndims = checks._unowned(dtypes), checks._unowned(shapes), checks._unowned(ndims)
+    itemsizes = checks._unowned(itemsizes)
     top, state = info[:_N_TOP], info[_N_TOP : _N_TOP + _N_STATE]
     table = info[_N_TOP + _N_STATE :].reshape((len(_FIELD_KEY), _COLUMNS))
     at = top[_V]
@@ -503,10 +513,12 @@ def _walk_priorities(data, max_bin):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def _judge_priorities(data, info, unknown, kind, version, max_rows):  # pragma: no cover - compiled
+def _judge_priorities(message, walked, unknown, kind, version, max_rows):  # pragma: no cover - compiled
     """(code, which) of a walked priority update in the msgpack path's order: the version, kind and keys, the
     index's row count, then each array (which: PRIORITY_FIELDS) and its values (checks' INDEX, NON_FINITE,
-    NEGATIVE, GENERATION) in the order index, priorities, generation. OK: which is the row count."""
+    NEGATIVE, GENERATION) in the order index, priorities, generation. OK: which is the row count. The helpers
+    get unowned views of the arguments."""
+    data, info, kind = checks._unowned(message), checks._unowned(walked), checks._unowned(kind)
     top, table = info[:_N_P], info[_N_P + _N_STATE :].reshape((3, _COLUMNS))
     k, value, _ = _head(data, top[0]) if top[0] >= 0 else (_BAD, np.uint64(0), 0)
     if k != _UINT or value != np.uint64(version):
