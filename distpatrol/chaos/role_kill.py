@@ -15,6 +15,7 @@ import numpy as np
 
 from distpatrol.config.schema import ExperimentConfig
 from distpatrol.launch.distributed import accounted, train_distributed
+from distpatrol.learner.checkpoint import latest_checkpoint
 
 #: The learner must notice a dead replay service within this many seconds...
 DETECT_BUDGET_S = 10.0
@@ -34,6 +35,8 @@ class _Kill:
 
     role: str
     kill_at_s: float
+    out: Path
+    """The run folder, where the checkpoint a killed learner comes back from is read at the kill."""
     killed_pid: int | None = None
     killed_s: float | None = None
     before: dict = dataclasses.field(default_factory=dict)
@@ -49,6 +52,8 @@ class _Kill:
     snapshot: dict = dataclasses.field(default_factory=dict)
     restarts: dict = dataclasses.field(default_factory=dict)
     """The driver's last counts of role and worker restarts."""
+    checkpoint: dict = dataclasses.field(default_factory=dict)
+    """The newest complete checkpoint at the kill (folder, updates): what a killed learner comes back from."""
 
     def __call__(self, stats: dict, elapsed: float) -> None:
         victim, learner, workers = stats[self.role], stats["learner"], stats["workers"]
@@ -62,6 +67,7 @@ class _Kill:
                 self.killed_pid, self.killed_s = victim["pid"], elapsed
                 self.before = {"updates": learner["updates"], "size": stats["replay"]["size"], "env_steps": env_steps,
                                "version": learner["version"]}
+                self.checkpoint = _newest_checkpoint(self.out)  # no save is in flight: the driver calls this hook
                 os.kill(victim["pid"], signal.SIGKILL)
             return
         since = elapsed - self.killed_s
@@ -98,7 +104,7 @@ def chaos_role_kill(
     cfg = dataclasses.replace(cfg, train=dataclasses.replace(
         cfg.train, eval_every=10**9, replay_snapshot_every_s=snapshot_every_s,
     ))
-    hook = _Kill(role=role, kill_at_s=kill_at_s)
+    hook = _Kill(role=role, kill_at_s=kill_at_s, out=out)
     began = time.monotonic()
     train_distributed(cfg, out, log=log, seconds=kill_at_s + after_s, on_status=hook)
     settled = json.loads((out / "train_log.json").read_text())["roles"]  # once every sent message arrived
@@ -107,8 +113,9 @@ def chaos_role_kill(
         "bench": f"chaos_{role}_kill", "wall_s": round(time.monotonic() - began, 1),
         "detected_s": _round(hook.detected_s), "back_s": _round(hook.back_s), "learner_resumed_s": _round(hook.resumed_s),
         "workers_on_new_weights_s": _round(hook.weights_s),
-        "learner_updates": {"before_kill": hook.before.get("updates"), "after_restart": hook.back.get("updates"),
-                            "at_end": settled["learner"]["updates"]},
+        "learner_updates": {"before_kill": hook.before.get("updates"), "checkpoint": hook.checkpoint.get("updates"),
+                            "after_restart": hook.back.get("updates"), "at_end": settled["learner"]["updates"]},
+        "checkpoint_at_kill": hook.checkpoint.get("folder"),
         "env_steps_while_down": hook.env_steps_while_down, "env_steps_per_s": hook.env_steps_per_s,
         "restarts": hook.restarts, "messages_sent": sent, "messages_lost": replay["gaps"] - replay["restored_gaps"],
         "accounted_exactly": accounted(replay) == sent, "duplicates": replay["dropped"].get("duplicate", 0),
@@ -127,6 +134,15 @@ def chaos_role_kill(
     result["passed"] = bool(result["within_budgets"] and result["accounted_exactly"] and not result["duplicates"]
                             and hook.restarts == {"role_restarts": 1, "worker_restarts": 0})
     return result
+
+
+def _newest_checkpoint(out: Path) -> dict:
+    """The folder name and updates of the run's newest complete checkpoint; empty when there is none."""
+    try:
+        folder = latest_checkpoint(out)
+    except FileNotFoundError:
+        return {}
+    return {"folder": folder.name, "updates": json.loads((folder / "state.json").read_text())["updates"]}
 
 
 def chaos_role_kill_trials(

@@ -53,12 +53,13 @@ def test_a_killed_replay_service_comes_back_from_its_snapshot_and_every_message_
 
 def test_a_killed_learner_comes_back_the_workers_act_meanwhile_and_take_its_weights(tmp_path):
     # with the rate limiter on: the workers keep acting while the learner is gone
-    cfg = smoke("train.checkpoint_every=200", "replay.samples_per_insert=1.0", "replay.error_buffer=64",
+    cfg = smoke("train.checkpoint_every=100", "replay.samples_per_insert=1.0", "replay.error_buffer=64",
                 "replay.learner_timeout_s=1.0")
     result = chaos_role_kill(cfg, tmp_path, role="learner", kill_at_s=10.0, after_s=24.0)
     updates = result["learner_updates"]
-    # no checkpoint yet (every 200 episodes): it starts over, and trains again
-    assert result["back_s"] is not None and updates["after_restart"] <= updates["before_kill"], result
+    # it comes back from the newest checkpoint before the kill (not from scratch: that many updates take seconds)
+    assert result["checkpoint_at_kill"] is not None and 0 < updates["checkpoint"] <= updates["before_kill"], result
+    assert result["back_s"] is not None and updates["after_restart"] >= updates["checkpoint"], result
     assert updates["at_end"] > updates["after_restart"], result
     assert result["within_budgets"] and result["accounted_exactly"] and result["passed"], result
     rates = result["env_steps_per_s"]
