@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import multiprocessing
 import os
@@ -25,6 +26,8 @@ RUNS = ("bench-ingest", "bench-raw")
 MAX_RATE = 20_000
 #: How long to wait for the publisher to connect, and for the last messages of a phase.
 WAIT_S = 30.0
+#: The worker id of the batches that fill the buffer before the phases (the publisher is worker 0).
+FILLER = 1
 
 
 def bench_transport(
@@ -38,7 +41,8 @@ def bench_transport(
     EPISODE_STEPS steps). Phase 1 encodes each batch (its seq grows; the batches are built before the
     clock starts, at most MAX_RATE per second) and this process decodes and inserts it with
     `ReplayService.ingest`; phase 2 puts already-encoded bytes of the same stream and the receiver
-    only counts them. Rates run from the first to the last receipt of a phase; raw
+    only counts them. The buffer's state ring is filled and wrapped first (untimed, `_fill`), so phase
+    1 runs at steady state. Rates run from the first to the last receipt of a phase; raw
     transitions/s takes phase 1's transitions per message. Each process's CPU time (user + system, all
     its threads) over a phase, per message, shows where the time goes: `cores_busy` of 2 on a
     2-core machine means the phase was bound by CPU, not by the link.
@@ -53,7 +57,7 @@ def bench_transport(
         trail_length=trail_length, gamma=0.99,
     )
     service = ReplayService(buffer, codec, Keys(RUNS[0]))
-    _warm_up(lakes=lakes, n_agents=n_agents, height=height, width=width, trail_length=trail_length)
+    _fill(buffer, lakes=lakes, n_agents=n_agents, height=height, width=width, trail_length=trail_length)
     ingest, raw = _Meter(), _Meter()
     endpoint = free_tcp_endpoint()
     ctx = multiprocessing.get_context("spawn")
@@ -104,19 +108,18 @@ def bench_transport(
     }
 
 
-def _warm_up(*, lakes: int, n_agents: int, height: int, width: int, trail_length: int) -> None:
-    """Insert a few batches into a throwaway buffer, so the first timed insert loads no compiled kernels.
+def _fill(buffer: ReplayBuffer, *, lakes: int, n_agents: int, height: int, width: int, trail_length: int) -> None:
+    """Fill the buffer's state ring and wrap it with another worker's batches (untimed), so that the phases run at
+    steady state: kernels loaded, and no first touch of the ring's pages.
 
-    Loading them took 2.5-3 s while the publisher process was starting (27 ms alone).
+    Loading the kernels took 2.5-3 s while the publisher process was starting (27 ms alone); writing a
+    fresh ring cost a page fault per 4 KiB of every state stored.
     """
-    rng = np.random.default_rng(0)
-    pool = [_random_state(rng, lakes, n_agents, height, width, trail_length)]
-    buffer = ReplayBuffer(
-        ReplayConfig(capacity=1024, min_size=1), n_agents=n_agents, height=height, width=width,
-        trail_length=trail_length, gamma=0.99,
-    )
-    for batch in itertools.islice(_stream(pool, rng, n_agents), 3):
-        buffer.add(batch)
+    rng = np.random.default_rng(1)
+    pool = [_random_state(rng, lakes, n_agents, height, width, trail_length) for _ in range(POOL)]
+    batches = _stream(pool, rng, n_agents)
+    for batch in itertools.islice(batches, -(-buffer.storage.states // lakes) + EPISODE_STEPS):
+        buffer.add(dataclasses.replace(batch, worker=FILLER))
 
 
 class _Meter:

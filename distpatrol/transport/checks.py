@@ -11,8 +11,8 @@ import math
 
 import numba
 import numpy as np
-from numba.core import cgutils, types
-from numba.extending import intrinsic
+
+from distpatrol.unowned import unowned as _unowned
 
 #: What cells_fault and step_batch_fault return: OK, or the first array (in this order) with a bad value.
 OK, POSITIONS, TRAIL, LAKES, ACTIONS, REWARDS = range(6)
@@ -22,27 +22,6 @@ ACTIVE_BOOL, FIRST_BOOL, TERMINATED_BOOL, VALID_BOOL = range(6, 10)
 NOT_CANONICAL, TRUNCATED = 10, 11
 #: Rows of canonical_step_fault's `spans`: where each array's bytes sit in the message.
 SPAN_LAKES, SPAN_FIRST, SPAN_POSITIONS, SPAN_ACTIVE, SPAN_TRAIL, SPAN_ACTIONS, SPAN_REWARDS, SPAN_TERMINATED, SPAN_VALID = range(9)
-
-
-@intrinsic
-def _address(typingctx, address):  # pragma: no cover - compiled
-    """The integer `address` as a void pointer."""
-
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], cgutils.voidptr_t)
-
-    return types.voidptr(address), codegen
-
-
-@numba.njit(cache=True, nogil=True)
-def _unowned(array):  # pragma: no cover - compiled
-    """A view of C-contiguous `array` without its reference count, for the compiled helpers it is passed to.
-
-    Compiled code counts every array it is handed with two atomic operations per call, most of what a
-    small helper costs. The caller keeps `array` alive while the view is in use: an argument, or a
-    view of an array it returns.
-    """
-    return numba.carray(_address(array.ctypes.data), array.shape, array.dtype)
 
 
 @numba.njit(cache=True, nogil=True)

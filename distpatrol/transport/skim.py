@@ -13,6 +13,7 @@ import numba
 import numpy as np
 
 from distpatrol.transport import checks
+from distpatrol.unowned import unowned as _unowned
 
 #: Codes of `read`: its own, then checks' value codes (OK included) as they are.
 FALLBACK, MALFORMED, VERSION, KIND, KEYS, INT_VALUE, DTYPE, SHAPE, BOOL_VALUE = range(100, 109)
@@ -286,13 +287,13 @@ def _walk_map(message, max_bin, lo, n_top, field_of, state_key, n_fields):  # pr
     """`_walk` for a message whose top-level keys are the key table's rows lo..lo+n_top: field_of[k] is the array
     of top key k (-1: none), state_key the one holding the state map (-1: none), n_fields the arrays.
 
-    The helpers get unowned views (`checks._unowned`) of the message and of one scratch array: info, then
+    The helpers get unowned views (`distpatrol.unowned`) of the message and of one scratch array: info, then
     the stack; info, a view of the scratch that every exit returns, keeps it alive.
     """
     size = n_top + _N_STATE + n_fields * _COLUMNS
     scratch = np.full(size + 3 * MAX_DEPTH, -1, np.int64)
     info = scratch[:size]
-    data, room = checks._unowned(message), checks._unowned(scratch)
+    data, room = _unowned(message), _unowned(scratch)
     top, state = room[:n_top], room[n_top : n_top + _N_STATE]
     table = room[n_top + _N_STATE : size].reshape((n_fields, _COLUMNS))
     table[:, 1:] = 0
@@ -419,9 +420,9 @@ def _judge(message, walked, unknown, kind, dtypes, shapes, ndims, itemsizes, ver
     (which: 0..2), the state map and its keys (which: -2), the row count and the state's arrays, then the other arrays (their
     values taken so far checked first at a fault there), then the values; which names the array (FIELDS), else -1.
     OK: every array is where info says, with `which` rows. The helpers get unowned views of the arguments."""
-    data, info, kind = checks._unowned(message), checks._unowned(walked), checks._unowned(kind)
-    dtypes, shapes, ndims = checks._unowned(dtypes), checks._unowned(shapes), checks._unowned(ndims)
-    itemsizes = checks._unowned(itemsizes)
+    data, info, kind = _unowned(message), _unowned(walked), _unowned(kind)
+    dtypes, shapes, ndims = _unowned(dtypes), _unowned(shapes), _unowned(ndims)
+    itemsizes = _unowned(itemsizes)
     top, state = info[:_N_TOP], info[_N_TOP : _N_TOP + _N_STATE]
     table = info[_N_TOP + _N_STATE :].reshape((len(_FIELD_KEY), _COLUMNS))
     at = top[_V]
@@ -518,7 +519,7 @@ def _judge_priorities(message, walked, unknown, kind, version, max_rows):  # pra
     index's row count, then each array (which: PRIORITY_FIELDS) and its values (checks' INDEX, NON_FINITE,
     NEGATIVE, GENERATION) in the order index, priorities, generation. OK: which is the row count. The helpers
     get unowned views of the arguments."""
-    data, info, kind = checks._unowned(message), checks._unowned(walked), checks._unowned(kind)
+    data, info, kind = _unowned(message), _unowned(walked), _unowned(kind)
     top, table = info[:_N_P], info[_N_P + _N_STATE :].reshape((3, _COLUMNS))
     k, value, _ = _head(data, top[0]) if top[0] >= 0 else (_BAD, np.uint64(0), 0)
     if k != _UINT or value != np.uint64(version):
