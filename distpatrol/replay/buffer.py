@@ -265,11 +265,12 @@ class ReplayBuffer:
 
 
 def _batch_arrays(batch: StepBatch) -> tuple:
-    """The fields of `batch` that `kernels.add_batch` reads, in its order."""
+    """The fields of `batch` that `kernels.add_batch` reads, in its order (rewards, terminated and actions
+    C-contiguous, as it views them unowned)."""
     return (
         np.asarray(batch.lakes, dtype=np.int64), np.asarray(batch.first, dtype=bool),
-        np.asarray(batch.valid, dtype=bool), batch.state.active, batch.rewards, batch.terminated, batch.actions,
-        batch.version,
+        np.asarray(batch.valid, dtype=bool), batch.state.active, np.ascontiguousarray(batch.rewards),
+        np.ascontiguousarray(batch.terminated), np.ascontiguousarray(batch.actions), batch.version,
     )
 
 

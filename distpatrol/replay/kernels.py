@@ -71,8 +71,9 @@ def add_batch(
         transition found twice is listed twice), the transition slots written, the completed
         transitions dropped for capacity and the live ones overwritten.
     """
-    lakes, first, valid, active, rewards, terminated, actions, version = batch
+    lakes, first, valid, active, step_rewards, step_terminated, step_actions, version = batch
     # unowned views (`distpatrol.unowned`) for the helpers called per lake and agent; the owners are arguments
+    rewards, terminated, actions = unowned(step_rewards), unowned(step_terminated), unowned(step_actions)
     streams = (unowned(streams[0]), unowned(streams[1]), unowned(streams[2]), unowned(streams[3]), unowned(streams[4]),
                unowned(streams[5]), unowned(streams[6]), unowned(streams[7]), unowned(streams[8]))
     powers = unowned(powers)
