@@ -146,6 +146,7 @@ def build_parser() -> argparse.ArgumentParser:
     br.set_defaults(func=_cmd_bench_replay)
     bt = bench_sub.add_parser("transport", help="agent-transitions/s over Zenoh into the replay service, against raw Zenoh", formatter_class=_formatter)
     bt.add_argument("--seconds", type=float, default=4.0, help="publishing time of each phase")
+    bt.add_argument("--rounds", type=int, default=4, help="turns each phase takes, seconds / rounds each")
     bt.add_argument("--lakes", type=int, default=16, help="lakes per StepBatch")
     bt.add_argument("--shared-memory", action="store_true", help="let Zenoh move messages through same-host shared memory instead of TCP")
     bt.add_argument("--json", action="store_true", help="print only the JSON object")
@@ -363,7 +364,7 @@ def _cmd_bench_e2e(args: argparse.Namespace) -> int:
 def _cmd_bench_transport(args: argparse.Namespace) -> int:
     from distpatrol.bench.transport import bench_transport
 
-    result = bench_transport(seconds=args.seconds, lakes=args.lakes, shared_memory=args.shared_memory)
+    result = bench_transport(seconds=args.seconds, rounds=args.rounds, lakes=args.lakes, shared_memory=args.shared_memory)
     if not args.json:
         print(f"into the replay service: {result['transitions_per_s']:,.0f} agent-transitions/s "
               f"({result['messages_per_s']:,.0f} messages/s of {result['bytes_per_message']:,.0f} B)")

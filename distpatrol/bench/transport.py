@@ -31,7 +31,7 @@ FILLER = 1
 
 
 def bench_transport(
-    *, seconds: float = 4.0, lakes: int = 16, n_agents: int = 4, height: int = 57, width: int = 60,
+    *, seconds: float = 4.0, rounds: int = 4, lakes: int = 16, n_agents: int = 4, height: int = 57, width: int = 60,
     trail_length: int = 10, shared_memory: bool = False, seed: int = 0,
 ) -> dict:
     """Measure agent-transitions/s from a publisher process into a ReplayService, and raw Zenoh's rate.
@@ -41,8 +41,10 @@ def bench_transport(
     EPISODE_STEPS steps). Phase 1 encodes each batch (its seq grows; the batches are built before the
     clock starts, at most MAX_RATE per second) and this process decodes and inserts it with
     `ReplayService.ingest`; phase 2 puts already-encoded bytes of the same stream and the receiver
-    only counts them. The buffer's state ring is filled and wrapped first (untimed, `_fill`), so phase
-    1 runs at steady state. Rates run from the first to the last receipt of a phase; raw
+    only counts them. The phases take turns, `rounds` times each for seconds / rounds, so that a drift
+    of the machine's speed falls on both alike; each turn starts once the last one's messages have all
+    arrived. The buffer's state ring is filled and wrapped first (untimed, `_fill`), so phase 1 runs at
+    steady state. A phase's rate is its messages over its turns' spans (first to last receipt); raw
     transitions/s takes phase 1's transitions per message. Each process's CPU time (user + system, all
     its threads) over a phase, per message, shows where the time goes: `cores_busy` of 2 on a
     2-core machine means the phase was bound by CPU, not by the link.
@@ -51,6 +53,8 @@ def bench_transport(
         Rates, CPU per message of each process in each phase, bytes per message, drops by reason,
         sequence gaps and the set-up.
     """
+    if rounds < 1:
+        raise ValueError(f"rounds = {rounds}: expected at least 1")
     codec = Codec(Limits(n_agents=n_agents, height=height, width=width, trail_length=trail_length))
     buffer = ReplayBuffer(
         ReplayConfig(capacity=200_000, min_size=64), n_agents=n_agents, height=height, width=width,
@@ -68,16 +72,16 @@ def bench_transport(
             len(payload), service.ingest(key, payload)))
         transport.subscribe(Keys(RUNS[1]).transitions(0), lambda key, payload: raw.add(len(payload), 0))
         child = ctx.Process(
-            target=_publish, args=(theirs, endpoint, seconds, shared_memory, seed), kwargs=shape, daemon=True
+            target=_publish, args=(theirs, endpoint, seconds, rounds, shared_memory, seed), kwargs=shape, daemon=True
         )
         child.start()
         try:
-            for meter in (ingest, raw):
+            for meter in (ingest, raw) * rounds:
                 if not ours.poll(WAIT_S + seconds):
                     raise RuntimeError(f"bench transport: the publisher stopped (exit code {child.exitcode})")
-                sent, meter.sender_cpu = ours.recv_bytes().split()
-                meter.wait(int(sent), WAIT_S)
-            ours.send_bytes(b"done")
+                sent, cpu = ours.recv_bytes().split()
+                meter.wait(int(sent), float(cpu), WAIT_S)
+                ours.send_bytes(b"next")  # every message of the turn is in: the next turn may start
             child.join(WAIT_S)
         finally:
             if child.is_alive():
@@ -102,6 +106,7 @@ def bench_transport(
         "gaps": buffer.gaps,
         "shared_memory": shared_memory,
         "seconds": seconds,
+        "rounds": rounds,
         "lakes": lakes,
         "n_agents": n_agents,
         "map_shape": [height, width],
@@ -123,53 +128,63 @@ def _fill(buffer: ReplayBuffer, *, lakes: int, n_agents: int, height: int, width
 
 
 class _Meter:
-    """Messages, bytes and transitions received in one phase, with the first and last receipt times and this
-    process's CPU time at both; the publisher's CPU seconds over the phase, as it reported them."""
+    """Messages, bytes and transitions received in one phase over its turns, with each turn's span (first to last
+    receipt) and this process's CPU time over it summed; the publisher's CPU seconds, as it reported them."""
 
     def __init__(self):
         self.messages = self.bytes = self.transitions = 0
-        self.first = self.last = 0.0
-        self.cpu_first = self.cpu_last = 0.0
-        self.sender_cpu = b"0"
+        self.span = self.cpu = self.sender_cpu = 0.0
+        self.timed = 0
+        """Messages after the first of each turn: those the spans time."""
+        self.first = self.last = self.cpu_first = self.cpu_last = 0.0
+        self.in_turn = 0
         self.done = threading.Event()
         self.expected: int | None = None
 
     def add(self, size: int, transitions: int) -> None:
         now = time.perf_counter()
-        if not self.messages:
+        if not self.in_turn:
             self.first, self.cpu_first = now, _cpu_seconds()
         self.last = now
+        self.in_turn += 1
         self.messages += 1
         self.bytes += size
         self.transitions += transitions
         if self.messages == self.expected:
             self._finish()
 
-    def wait(self, expected: int, timeout: float) -> None:
-        """Wait until `expected` messages have arrived; RuntimeError after `timeout` s."""
+    def wait(self, expected: int, sender_cpu: float, timeout: float) -> None:
+        """Wait until the turn's `expected` messages (counted over every turn so far) have arrived, then close the
+        turn; RuntimeError after `timeout` s."""
+        self.done.clear()
         self.expected = expected
+        self.sender_cpu += sender_cpu
         if self.messages >= expected:
             self._finish()
         if not self.done.wait(timeout):
             raise RuntimeError(f"bench transport: {self.messages} of {expected} messages arrived")
+        if self.in_turn:
+            self.span += self.last - self.first
+            self.cpu += self.cpu_last - self.cpu_first
+            self.timed += self.in_turn - 1
+        self.in_turn = 0
 
     def _finish(self) -> None:
-        """Take the CPU time at the end of the phase (what the receiver spent idle since its last receipt is small)."""
+        """Take the CPU time at the end of the turn (what the receiver spent idle since its last receipt is small)."""
         self.cpu_last = _cpu_seconds()
         self.done.set()
 
     def rate(self) -> float:
-        """Messages per second between the first and the last receipt."""
-        span = self.last - self.first
-        return (self.messages - 1) / span if span > 0 else 0.0
+        """Messages per second over the turns' spans."""
+        return self.timed / self.span if self.span > 0 else 0.0
 
     def cpu_us(self) -> dict:
-        """CPU microseconds per message: the receiver's (between its first and last receipt) and the publisher's."""
-        count = max(self.messages - 1, 1)
+        """CPU microseconds per message: the receiver's (over the turns' spans) and the publisher's."""
+        count = max(self.timed, 1)
         return {
-            "receiver": round((self.cpu_last - self.cpu_first) / count * 1e6, 1),
-            "publisher": round(float(self.sender_cpu) / max(self.messages, 1) * 1e6, 1),
-            "wall": round((self.last - self.first) / count * 1e6, 1),
+            "receiver": round(self.cpu / count * 1e6, 1),
+            "publisher": round(self.sender_cpu / max(self.messages, 1) * 1e6, 1),
+            "wall": round(self.span / count * 1e6, 1),
         }
 
     def cores_busy(self) -> float:
@@ -185,16 +200,17 @@ def _cpu_seconds() -> float:
 
 
 def _publish(
-    conn, endpoint: str, seconds: float, shared_memory: bool, seed: int, *, lakes: int, n_agents: int, height: int,
-    width: int, trail_length: int,
+    conn, endpoint: str, seconds: float, rounds: int, shared_memory: bool, seed: int, *, lakes: int, n_agents: int,
+    height: int, width: int, trail_length: int,
 ) -> None:
-    """The publisher process: both phases on worker 0's key, each followed by its count and CPU seconds as ASCII on
-    `conn`.
+    """The publisher process: the phases on worker 0's key in turns, each turn followed by the messages sent so far and
+    its CPU seconds as ASCII on `conn`, and started only when the receiver says the last one's all arrived.
 
     Closes its session only when the receiver says so: closing earlier would drop what is in flight.
     """
     codec = Codec(Limits(n_agents=n_agents, height=height, width=width, trail_length=trail_length))
     with ZenohTransport(connect=[endpoint], shared_memory=shared_memory) as transport:
+        sources, publishers = [], []
         for run, encoded in zip(RUNS, (False, True)):
             rng = np.random.default_rng(seed)
             pool = [_random_state(rng, lakes, n_agents, height, width, trail_length) for _ in range(POOL)]
@@ -206,11 +222,18 @@ def _publish(
             publisher = transport.publisher(Keys(run).transitions(0))
             if not publisher.wait_matching(WAIT_S):
                 raise SystemExit(f"no subscriber matched {run}")
-            sent, start, cpu = 0, time.perf_counter(), _cpu_seconds()
-            for payload in batches:
-                publisher.put(payload)
-                sent += 1
-                if time.perf_counter() - start >= seconds:
-                    break
-            conn.send_bytes(f"{sent} {_cpu_seconds() - cpu:.6f}".encode())
-        conn.poll(WAIT_S)
+            sources.append(batches)
+            publishers.append(publisher)
+        sent = [0, 0]
+        for _ in range(rounds):
+            for phase, (batches, publisher) in enumerate(zip(sources, publishers)):
+                start, cpu = time.perf_counter(), _cpu_seconds()
+                for payload in batches:
+                    publisher.put(payload)
+                    sent[phase] += 1
+                    if time.perf_counter() - start >= seconds / rounds:
+                        break
+                conn.send_bytes(f"{sent[phase]} {_cpu_seconds() - cpu:.6f}".encode())
+                if not conn.poll(WAIT_S):
+                    raise SystemExit("the receiver did not take the turn's messages")
+                conn.recv_bytes()
