@@ -75,8 +75,12 @@ class Transport(Protocol):
     def publisher(self, key: str) -> Publisher:
         """A reliable publisher with blocking congestion control on the concrete key `key`."""
 
-    def subscribe(self, key: str, callback: Callable[[str, bytes], None]) -> None:
-        """Call `callback(key, payload)` for every put on a key in the expression `key` (`*`, `**` allowed)."""
+    def subscribe(self, key: str, callback: Callable[[str, bytes], None], *, inline: bool = False) -> None:
+        """Call `callback(key, payload)` for every put on a key in the expression `key` (`*`, `**` allowed).
+
+        `inline`: run it on the thread that received the message, for quick callbacks that never wait on
+        the transport (see ZenohTransport.subscribe).
+        """
 
     def queryable(self, key: str, handler: Callable[[bytes], bytes]) -> None:
         """Answer requests on keys in the expression `key` with `handler(request payload)`."""

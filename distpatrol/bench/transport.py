@@ -41,7 +41,7 @@ def bench_transport(
     EPISODE_STEPS steps). Phase 1 encodes each batch (its seq grows; the batches are built before the
     clock starts, at most MAX_RATE per second) and this process decodes and inserts it with
     `ReplayService.ingest`; phase 2 puts already-encoded bytes of the same stream and the receiver
-    only counts them. The phases take turns, `rounds` times each for seconds / rounds, so that a drift
+    only counts them. Both subscribe inline, as the replay service does (on Zenoh's network thread). The phases take turns, `rounds` times each for seconds / rounds, so that a drift
     of the machine's speed falls on both alike; each turn starts once the last one's messages have all
     arrived. The buffer's state ring is filled and wrapped first (untimed, `_fill`), so phase 1 runs at
     steady state. A phase's rate is its messages over its turns' spans (first to last receipt); raw
@@ -69,8 +69,8 @@ def bench_transport(
     shape = dict(lakes=lakes, n_agents=n_agents, height=height, width=width, trail_length=trail_length)
     with ZenohTransport(listen=[endpoint], shared_memory=shared_memory) as transport:
         transport.subscribe(Keys(RUNS[0]).transitions(0), lambda key, payload: ingest.add(
-            len(payload), service.ingest(key, payload)))
-        transport.subscribe(Keys(RUNS[1]).transitions(0), lambda key, payload: raw.add(len(payload), 0))
+            len(payload), service.ingest(key, payload)), inline=True)
+        transport.subscribe(Keys(RUNS[1]).transitions(0), lambda key, payload: raw.add(len(payload), 0), inline=True)
         child = ctx.Process(
             target=_publish, args=(theirs, endpoint, seconds, rounds, shared_memory, seed), kwargs=shape, daemon=True
         )

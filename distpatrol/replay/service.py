@@ -78,8 +78,9 @@ class ReplayService:
         """The worker id of each transitions key seen (up to _KNOWN_KEYS of them)."""
 
     def attach(self, transport) -> None:
-        """Subscribe to every worker's transitions and the priorities, and serve sample requests."""
-        transport.subscribe(self.keys.transitions_all, self.ingest)
+        """Subscribe to every worker's transitions (inline: ingest is quick and thread-safe) and the priorities, and
+        serve sample requests."""
+        transport.subscribe(self.keys.transitions_all, self.ingest, inline=True)
         transport.subscribe(self.keys.priorities, self.apply_priorities)
         transport.queryable(self.keys.sample, self.serve_sample)
         if self.gated:

@@ -123,8 +123,11 @@ class LoopbackTransport(GuardedCallbacks):
         self._check_open()
         return LoopbackPublisher(self, check_key(key, wildcards=False))
 
-    def subscribe(self, key: str, callback: Callable[[str, bytes], None]) -> None:
-        """Call `callback(key, payload)` for every put on a key in the expression `key`."""
+    def subscribe(self, key: str, callback: Callable[[str, bytes], None], *, inline: bool = False) -> None:
+        """Call `callback(key, payload)` for every put on a key in the expression `key`.
+
+        Every callback runs inline here: in the publisher's `put`, before it returns (`inline` is moot).
+        """
         self._check_open()
         self.bus.add(_Entry(self, check_key(key, wildcards=True), callback), queryable=False)
 

@@ -62,7 +62,8 @@ class ZenohTransport(GuardedCallbacks):
     `tls/<host>:<port>` with `tls`); with no `listen` endpoints the session listens nowhere.
     Shared memory between processes of one host is off unless asked for (benchmarks across hosts
     see TCP). Callbacks and handlers run on Zenoh's
-    threads, one thread per subscriber or queryable, so each sees its messages in order. `close`
+    threads, one thread per subscriber or queryable (an `inline` subscriber's on the network
+    threads), so each sees every publisher's messages in order. `close`
     (also run at interpreter exit) undeclares everything and closes the session; what its
     publishers had not sent yet is lost.
 
@@ -125,13 +126,21 @@ class ZenohTransport(GuardedCallbacks):
         )
         return ZenohPublisher(self, publisher)
 
-    def subscribe(self, key: str, callback: Callable[[str, bytes], None]) -> None:
-        """Call `callback(key, payload)` for every sample on a key in the expression `key`."""
+    def subscribe(self, key: str, callback: Callable[[str, bytes], None], *, inline: bool = False) -> None:
+        """Call `callback(key, payload)` for every sample on a key in the expression `key`.
+
+        By default the callback runs on the subscriber's own thread, which Zenoh's network thread hands
+        each sample to. `inline` runs it on the network thread itself: no hand-off (a thread wake-up
+        and switch per message), but that link reads nothing more until the callback returns, and
+        callbacks for different links (other publishers' sessions) may run at once. For quick,
+        thread-safe callbacks that never wait on this transport: the replay service's ingest.
+        """
 
         def on_sample(sample: zenoh.Sample) -> None:
             self._guarded(callback, str(sample.key_expr), sample.payload.to_bytes())
 
-        self._declare(self._session.declare_subscriber, key, on_sample)
+        handler = zenoh.handlers.Callback(on_sample, indirect=not inline)
+        self._declare(self._session.declare_subscriber, key, handler)
 
     def queryable(self, key: str, handler: Callable[[bytes], bytes]) -> None:
         """Answer queries on keys in the expression `key` with `handler(payload)` (no reply if it raises)."""

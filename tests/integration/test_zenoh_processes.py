@@ -83,16 +83,19 @@ def publish_child(conn, endpoint: str, kind: str, close: bool) -> None:
 class Receiver:
     """Decodes every transitions payload; valid batches are kept in arrival order, the rest counted by reason."""
 
-    def __init__(self, endpoint: str):
+    def __init__(self, endpoint: str, *, inline: bool = False):
         self.codec = Codec(LIMITS)
         self.batches: list[StepBatch] = []
         self.drops = DropCounts()
         self.received = 0
+        self.threads: set[str] = set()
+        """Names of the threads the callback ran on."""
         self.transport = ZenohTransport(listen=[endpoint])
-        self.transport.subscribe(KEYS.transitions_all, self.on_payload)
+        self.transport.subscribe(KEYS.transitions_all, self.on_payload, inline=inline)
 
     def on_payload(self, key: str, payload: bytes) -> None:
         assert KEYS.transitions_worker(key) == 1
+        self.threads.add(threading.current_thread().name)
         try:
             self.batches.append(self.codec.decode_step_batch(payload))
         except DecodeError as error:
@@ -139,9 +142,10 @@ def finish(process, conn) -> None:
     assert process.exitcode == 0
 
 
-def test_every_batch_arrives_in_order_and_bit_exact(spawn):
+@pytest.mark.parametrize("inline", [False, True])
+def test_every_batch_arrives_in_order_and_bit_exact(spawn, inline):
     endpoint = free_tcp_endpoint()
-    receiver = Receiver(endpoint)
+    receiver = Receiver(endpoint, inline=inline)
     try:
         process, conn = spawn(endpoint)
         sent = sent_count(conn)
@@ -154,6 +158,8 @@ def test_every_batch_arrives_in_order_and_bit_exact(spawn):
         want = make_batch(got.seq)
         assert got.state.idleness.tobytes() == want.state.idleness.tobytes()
         assert got.rewards.tobytes() == want.rewards.tobytes() and got.version == want.version
+    # Zenoh's hand-off threads are Python threads named after pyo3; its network threads are foreign to Python
+    assert len(receiver.threads) == 1 and ("pyo3" in receiver.threads.pop()) is not inline
 
 
 def test_bad_payloads_are_counted_by_reason_and_valid_ones_still_arrive(spawn):
@@ -192,7 +198,8 @@ def test_processes_exit_cleanly_and_the_port_is_freed(spawn):
         assert again.listen == (endpoint,)
 
 
-def test_a_receiver_stalled_longer_than_zenohs_defaults_loses_nothing(spawn):
+@pytest.mark.parametrize("inline", [False, True])
+def test_a_receiver_stalled_longer_than_zenohs_defaults_loses_nothing(spawn, inline):
     """Zenoh closes a link whose blocked put waited 5 s (and drops what it queued); ZenohTransport waits longer."""
     endpoint = free_tcp_endpoint()
     got: list[int] = []
@@ -203,7 +210,7 @@ def test_a_receiver_stalled_longer_than_zenohs_defaults_loses_nothing(spawn):
             time.sleep(6.0)
 
     with ZenohTransport(listen=[endpoint]) as transport:
-        transport.subscribe(KEYS.transitions_all, slow)
+        transport.subscribe(KEYS.transitions_all, slow, inline=inline)
         process, conn = spawn(endpoint, "bulk")
         assert sent_count(conn) == BULK
         deadline = time.monotonic() + TIMEOUT_S
