@@ -158,8 +158,12 @@ def test_every_batch_arrives_in_order_and_bit_exact(spawn, inline):
         want = make_batch(got.seq)
         assert got.state.idleness.tobytes() == want.state.idleness.tobytes()
         assert got.rewards.tobytes() == want.rewards.tobytes() and got.version == want.version
-    # Zenoh's hand-off threads are Python threads named after pyo3; its network threads are foreign to Python
-    assert len(receiver.threads) == 1 and ("pyo3" in receiver.threads.pop()) is not inline
+    # The hand-off goes to one Python thread named after pyo3; inline, the callback runs on Zenoh's network threads
+    # (any of them: a link's task may move), foreign to Python
+    if inline:
+        assert receiver.threads and not any("pyo3" in name for name in receiver.threads)
+    else:
+        assert len(receiver.threads) == 1 and "pyo3" in receiver.threads.pop()
 
 
 def test_bad_payloads_are_counted_by_reason_and_valid_ones_still_arrive(spawn):
