@@ -14,8 +14,9 @@ import atheris
 import numpy as np
 
 with atheris.instrument_imports(
-    include=["distpatrol.transport.codec"], exclude=["distpatrol.transport.checks", "distpatrol.transport.skim"],
-):  # numba compiles those two
+    include=["distpatrol.transport.codec"],
+    exclude=["distpatrol.transport.checks", "distpatrol.transport.skim", "distpatrol.unowned"],
+):  # numba compiles those three
     from distpatrol.transport.codec import Codec, DecodeError, Limits
 
 from distpatrol.types import Sample, SampleInfo, StepBatch, StepState, WeightsMsg
