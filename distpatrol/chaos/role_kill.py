@@ -52,6 +52,7 @@ class _Kill:
     snapshot: dict = dataclasses.field(default_factory=dict)
     restarts: dict = dataclasses.field(default_factory=dict)
     """The driver's last counts of role and worker restarts."""
+    restarts_at_kill: int = 0
     checkpoint: dict = dataclasses.field(default_factory=dict)
     """The newest complete checkpoint at the kill (folder, updates): what a killed learner comes back from."""
 
@@ -65,6 +66,7 @@ class _Kill:
             if elapsed >= self.kill_at_s:
                 self.env_steps_per_s["before_kill"] = _rate(self.polls, RATE_WINDOW_S)
                 self.killed_pid, self.killed_s = victim["pid"], elapsed
+                self.restarts_at_kill = self.restarts["role_restarts"]
                 self.before = {"updates": learner["updates"], "size": stats["replay"]["size"], "env_steps": env_steps,
                                "version": learner["version"]}
                 self.checkpoint = _newest_checkpoint(self.out)  # no save is in flight: the driver calls this hook
@@ -74,7 +76,8 @@ class _Kill:
         if self.detected_s is None and (victim["pid"] != self.killed_pid or learner.get("replay_unreachable_s", 0) > 0):
             self.detected_s = since
         if self.back_s is None:
-            if victim["pid"] != self.killed_pid:
+            # back once the driver has restarted it (and restored it): a poll may meet the new process before that
+            if victim["pid"] != self.killed_pid and self.restarts["role_restarts"] > self.restarts_at_kill:
                 self.back_s = since
                 self.back = {"updates": learner["updates"], "size": stats["replay"]["size"], "version": learner["version"]}
                 self.env_steps_while_down = env_steps - self.before["env_steps"]

@@ -122,7 +122,8 @@ def train_distributed(
                 loss = roles.learner.try_call("take_loss", default=float("nan"))
                 if np.isfinite(loss):
                     record.updates.append({"updates": learner["updates"], "episode": done, "loss": loss})
-                for role in roles.failed():
+                failed = roles.failed()
+                for role in failed:
                     role.restarts += 1
                     print(f"[train] {role.name} {role.ident} crashed and is being restarted ({role.restarts})", file=log)
                     roles.refresh(role)
@@ -133,6 +134,9 @@ def train_distributed(
                     if metrics is not None:  # its metrics moved to a new port
                         _write_targets(out, metrics, roles)
                     role.start_run()
+                if failed:  # the poll above may have met a restarted role before its restore: what it holds now
+                    stats = _poll(roles)
+                    learner = stats["learner"]
                 if t.replay_snapshot_every_s and time.monotonic() - last_snapshot >= t.replay_snapshot_every_s:
                     snapshot = replay_snapshot(str(out / "replay" / PERIODIC_SNAPSHOT), t.replay_snapshots) or snapshot
                     last_snapshot = time.monotonic()
