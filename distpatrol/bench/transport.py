@@ -41,9 +41,9 @@ def bench_transport(
     EPISODE_STEPS steps). Phase 1 encodes each batch (its seq grows; the batches are built before the
     clock starts, at most MAX_RATE per second) and this process decodes and inserts it with
     `ReplayService.ingest`; phase 2 puts already-encoded bytes of the same stream and the receiver
-    only counts them. Both subscribe inline, as the replay service does (on Zenoh's network thread). The phases take turns, `rounds` times each for seconds / rounds, so that a drift
-    of the machine's speed falls on both alike; each turn starts once the last one's messages have all
-    arrived. The buffer's state ring is filled and wrapped first (untimed, `_fill`), so phase 1 runs at
+    only counts them. Both subscribe inline, as the replay service does (on Zenoh's network thread).
+    The phases take turns, `rounds` times each for seconds / rounds, so that a drift of the machine's
+    speed falls on both alike; each turn starts once the last one's messages have all arrived. The buffer's state ring is filled and wrapped first (untimed, `_fill`), so phase 1 runs at
     steady state. A phase's rate is its messages over its turns' spans (first to last receipt); raw
     transitions/s takes phase 1's transitions per message. Each process's CPU time (user + system, all
     its threads) over a phase, per message, shows where the time goes: `cores_busy` of 2 on a

@@ -53,6 +53,7 @@ class _Kill:
     restarts: dict = dataclasses.field(default_factory=dict)
     """The driver's last counts of role and worker restarts."""
     restarts_at_kill: int = 0
+    """The driver's role restarts at the kill: the killed role is back once it has counted one more."""
     checkpoint: dict = dataclasses.field(default_factory=dict)
     """The newest complete checkpoint at the kill (folder, updates): what a killed learner comes back from."""
 
