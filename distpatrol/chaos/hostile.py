@@ -39,23 +39,25 @@ def chaos_hostile(
     *, hostile: int = 100_000, valid: int = 100_000, lakes: int = 16, n_agents: int = 4, height: int = 57,
     width: int = 60, trail_length: int = 10, capacity: int = 200_000, seed: int = 0,
 ) -> dict:
-    """Feed a ReplayService `valid` StepBatches in each of three phases: alone, mixed with `hostile` hostile messages, and
-    mixed with as many empty messages.
+    """Feed a ReplayService `valid` StepBatches in each of four phases: alone, mixed with `hostile` hostile messages,
+    mixed with as many empty messages, and mixed with the hostile ones again, each message timed.
 
     The service's buffer is first filled and wrapped (untimed), so that every phase runs at steady
     state; then the phases take turns, CHUNK valid messages at a time (in a rotating order), so that
-    a drift of the machine falls on all three alike. The hostile messages, of every kind in KINDS in
+    a drift of the machine falls on all alike. The hostile messages, of every kind in KINDS in
     turn, are spread evenly between the mixed phase's valid ones. The empty messages are the
     cheapest refusal there is: their ratio (`floor_rate_ratio`) bounds what any refusal cost could
-    reach. Only the ingest calls are timed; messages are encoded chunk by chunk before each clock starts.
+    reach. Only the ingest calls are timed, each chunk as a whole; messages are encoded chunk by
+    chunk before each clock starts. The last phase ("probe") times each call, for the refusal
+    times by kind: its clocks are kept out of the rates and ratios.
 
     Returns:
         Rates of valid agent-transitions per second in each phase and their ratios to the clean one,
         drops by reason and by kind, the mean time of one refusal by kind (inside its call: the caches
         it leaves cold for the next valid message are not in it), crashes (exceptions other than a
         counted drop), whether every hostile message was counted and no item but the valid ones
-        reached the buffer, and the RSS growth from the full buffer to the end (each measured between
-        chunks).
+        reached the buffer, the probe phase's rate ratio (its clocks in it), and the RSS growth from the
+        full buffer to the end (each measured between chunks).
     """
     limits = Limits(n_agents=n_agents, height=height, width=width, trail_length=trail_length, max_message_bytes=1 << 20)
     codec = Codec(limits)
@@ -72,16 +74,16 @@ def chaos_hostile(
     by_kind = Counter(kind for kind, _, _ in corpus)
     _feed(service, stream, math.ceil(buffer.storage.states / lakes) + CHUNK, [])  # the state ring filled and wrapped
     steady_rss = _rss_bytes()
-    extras = {"clean": [], "mixed": corpus, "floor": [("empty", keys.transitions(0), b"")] * hostile}
+    extras = {"clean": [], "mixed": corpus, "floor": [("empty", keys.transitions(0), b"")] * hostile, "probe": corpus}
     phases = {name: Counter() for name in extras}
     spent = Counter()
     dropped = Counter()
     for turn, done in enumerate(range(0, valid, CHUNK)):
         count = min(CHUNK, valid - done)
-        for name in itertools.islice(itertools.cycle(extras), turn % 3, turn % 3 + 3):
+        for name in itertools.islice(itertools.cycle(extras), turn % 4, turn % 4 + 4):
             share = extras[name][len(extras[name]) * done // valid : len(extras[name]) * (done + count) // valid]
             drops_before, inserted_before = Counter(service.drops.counts), buffer.inserted
-            fed = _feed(service, stream, count, share, spent)
+            fed = _feed(service, stream, count, share, spent if name == "probe" else None)
             fed["inserted"] = buffer.inserted - inserted_before
             fed["dropped"] = service.drops.total - drops_before.total()
             if name == "mixed":
@@ -96,6 +98,7 @@ def chaos_hostile(
         "mixed_transitions_per_s": round(mixed["transitions"] / mixed["seconds"], 1),
         "valid_rate_ratio": _ratio(clean, mixed),
         "floor_rate_ratio": _ratio(clean, floor),
+        "probe_rate_ratio": _ratio(clean, phases["probe"]),
         "rejected": mixed["dropped"],
         "all_rejected_and_counted": mixed["dropped"] == hostile and clean["dropped"] == 0,
         "crashes": sum(phase["crashes"] for phase in phases.values()),
@@ -105,7 +108,7 @@ def chaos_hostile(
         "dropped_by_reason": dict(dropped),
         "hostile_by_kind": dict(by_kind),
         "refusal_us_by_kind": {
-            kind: round(spent[kind] / count * 1e6, 1) for kind, count in {**by_kind, "empty": hostile}.items() if count
+            kind: round(spent[kind] / count * 1e6, 1) for kind, count in by_kind.items() if count
         },
         "rss_growth_mib": round((_rss_bytes() - steady_rss) / 2**20, 1),
         "message_bytes": clean["bytes"] // max(clean["messages"], 1),
@@ -126,14 +129,16 @@ def _feed(
 
     The batches are encoded CHUNK at a time, before each chunk's clock starts; `corpus` holds
     (kind, key or "priorities", bytes). Exceptions other than the service's counted drops are crashes.
-    `expected` counts the agent-transitions the valid batches complete (none at an episode's start);
-    `spent` gathers the seconds spent in the calls that refused messages of each kind.
+    `expected` counts the agent-transitions the valid batches complete (none at an episode's start).
+    Given `spent`, each call is timed too, and the seconds of the calls that refused messages of each
+    kind are added to it.
     """
     codec, keys = service.codec, service.keys
+    ingest, apply_priorities, priorities_key = service.ingest, service.apply_priorities, keys.priorities
     out = Counter(seconds=0.0)
-    spent = Counter() if spent is None else spent
     hostile = iter(corpus)
     fed = 0
+    clock = time.perf_counter
     while batches_now := list(itertools.islice(batches, min(CHUNK, valid - out["messages"]))):
         chunk = [codec.encode_step_batch(b) for b in batches_now]
         out["expected"] += sum(0 if b.first.all() else int(b.valid.sum()) for b in batches_now)
@@ -144,20 +149,23 @@ def _feed(
         for i, payload in enumerate(chunk):
             merged.append(("", keys.transitions(0), payload))
             merged += bad[len(bad) * i // len(chunk) : len(bad) * (i + 1) // len(chunk)]
-        clock = time.perf_counter
+        transitions = crashes = 0
         start = clock()
         for kind, target, data in merged:
-            began = clock()
+            if spent is not None:
+                began = clock()
             try:
                 if target == "priorities":
-                    service.apply_priorities(keys.priorities, data)
+                    apply_priorities(priorities_key, data)
                 else:
-                    out["transitions"] += service.ingest(target, data)
+                    transitions += ingest(target, data)
             except Exception:  # noqa: BLE001 - a crash of the receiver is what this counts
-                out["crashes"] += 1
-            if kind:
+                crashes += 1
+            if spent is not None and kind:
                 spent[kind] += clock() - began
         out["seconds"] += clock() - start
+        out["transitions"] += transitions
+        out["crashes"] += crashes
         out["messages"] += len(chunk)
         out["bytes"] += sum(map(len, chunk))
     return out

@@ -20,6 +20,8 @@ from distpatrol.transport.keys import Keys
 _UNLIMITED_SHARE = 2**62
 #: Transitions keys whose worker id a service keeps parsed (a flood of other keys is parsed each time).
 _KNOWN_KEYS = 1024
+#: The sender of a message on a key that names no worker, for Codec.read_step_batch: every batch is another's.
+_NO_WORKER = -2
 
 
 class ReplayService:
@@ -122,11 +124,9 @@ class ReplayService:
         worker = self._key_workers.get(key)
         if worker is None:
             worker = self._worker_of(key)
-        header = self.codec.peek_step_ints(payload)  # refused on its header first: no arrays decoded for it
-        if header is not None and self._refused(worker, *header[:2]):
-            return 0
-        batch = self.codec.read_step_batch(payload, header)  # a refusal returned, not raised: floods cost less
-        if type(batch) is DecodeError:
+        sender = _NO_WORKER if worker is None else worker  # refused on the header first: no arrays checked for it
+        batch = self.codec.read_step_batch(payload, sender, self.buffer.next_seq.get(sender, 0))
+        if type(batch) is DecodeError:  # a refusal returned, not raised: floods cost less
             self.drops.add(batch.reason)
             return 0
         with self.lock:

@@ -15,8 +15,10 @@ import numpy as np
 
 with atheris.instrument_imports(
     include=["distpatrol.transport.codec"],
-    exclude=["distpatrol.transport.checks", "distpatrol.transport.skim", "distpatrol.unowned"],
-):  # numba compiles those three
+    exclude=[
+        "distpatrol.transport.checks", "distpatrol.transport.screen", "distpatrol.transport.skim", "distpatrol.unowned",
+    ],
+):  # numba compiles those four
     from distpatrol.transport.codec import Codec, DecodeError, Limits
 
 from distpatrol.types import Sample, SampleInfo, StepBatch, StepState, WeightsMsg

@@ -16,27 +16,33 @@ from distpatrol.unowned import unowned as _unowned
 
 #: What cells_fault and step_batch_fault return: OK, or the first array (in this order) with a bad value.
 OK, POSITIONS, TRAIL, LAKES, ACTIONS, REWARDS = range(6)
-#: canonical_step_fault's further codes: a bool byte other than 0 and 1 in one of the four bool arrays.
+#: _canonical_step_fault's further codes: a bool byte other than 0 and 1 in one of the four bool arrays.
 ACTIVE_BOOL, FIRST_BOOL, TERMINATED_BOOL, VALID_BOOL = range(6, 10)
-#: canonical_step_fault's further codes: not the layout's constant bytes, or a prefix of them (cut short).
-NOT_CANONICAL, TRUNCATED = 10, 11
-#: Rows of canonical_step_fault's `spans`: where each array's bytes sit in the message.
+#: _canonical_step_fault's further codes: not the layout's constant bytes, or a prefix of them (cut short); or its
+#: constant bytes but for those of some dtype strings, ASCII (LOOSE: the message has the layout's msgpack structure).
+NOT_CANONICAL, TRUNCATED, LOOSE = 10, 11, 12
+#: Rows of _canonical_step_fault's `spans`: where each array's bytes sit in the message.
 SPAN_LAKES, SPAN_FIRST, SPAN_POSITIONS, SPAN_ACTIVE, SPAN_TRAIL, SPAN_ACTIONS, SPAN_REWARDS, SPAN_TERMINATED, SPAN_VALID = range(9)
 
 
 @numba.njit(cache=True, nogil=True)
-def canonical_step_fault(message, constants, pieces, spans, height, width, max_lakes):  # pragma: no cover - compiled
+def _canonical_step_fault(message, constants, pieces, spans, height, width, max_lakes):  # pragma: no cover - compiled
     """Check a StepBatch message in one canonical layout straight from its bytes; a code as the msgpack path meets it.
 
-    `pieces` rows are (offset in the message, start, stop in `template`) of the constant bytes; `spans`
-    rows (start, stop) of the arrays' bytes (SPAN_* order, little-endian). Returns NOT_CANONICAL where a
-    constant byte differs, TRUNCATED for a prefix of the constants shorter than the layout (never
-    reading past `data`), else the field-by-field order's first fault: the state's active bools; then
-    the cells, lakes and actions before first's bools; the rewards before terminated's and valid's.
-    The helpers get unowned views (`_unowned`) of the message and the constants.
+    `constants` rows are the layout's constant bytes and a mask of those that may differ (a dtype
+    string's); `pieces` rows are (offset in the message, start, stop in `constants`) of each piece;
+    `spans` rows (start, stop) of the arrays' bytes (SPAN_* order, little-endian). Returns
+    NOT_CANONICAL where a constant byte differs, TRUNCATED for a prefix of the constants shorter than
+    the layout (never reading past `data`), LOOSE where only masked bytes differ (and are ASCII), else
+    the field-by-field order's first fault: the state's active bools; then the cells, lakes and
+    actions before first's bools; the rewards before terminated's and valid's. The helpers get
+    unowned views (`_unowned`) of the message and the constants.
     """
-    data, template, spans = _unowned(message), _unowned(constants), _unowned(spans)
-    fault = _consts_fault(data, template, _unowned(pieces))
+    data, constants, spans = _unowned(message), _unowned(constants), _unowned(spans)
+    pieces = _unowned(pieces)
+    if _touch(data, pieces, spans) == -1:  # never: a sum of bytes (the test keeps the loads)
+        return NOT_CANONICAL
+    fault = _consts_fault(data, constants[0], constants[1], pieces)
     if fault != OK:
         return fault
     if spans[SPAN_VALID, 1] > len(data):
@@ -60,11 +66,11 @@ def canonical_step_fault(message, constants, pieces, spans, height, width, max_l
 
 
 @numba.njit(cache=True, nogil=True)
-def canonical_priorities_fault(message, constants, pieces, spans):  # pragma: no cover - compiled
-    """canonical_step_fault for a priority update (spans: index, generation, priorities): NOT_CANONICAL, TRUNCATED,
-    else the msgpack path's first fault: INDEX (one below 0), NON_FINITE or NEGATIVE priorities, GENERATION."""
-    data, spans = _unowned(message), _unowned(spans)
-    fault = _consts_fault(data, _unowned(constants), _unowned(pieces))
+def _canonical_priorities_fault(message, constants, pieces, spans):  # pragma: no cover - compiled
+    """_canonical_step_fault for a priority update (spans: index, generation, priorities): NOT_CANONICAL, TRUNCATED,
+    LOOSE, else the msgpack path's first fault: INDEX (one below 0), NON_FINITE or NEGATIVE priorities, GENERATION."""
+    data, spans, constants = _unowned(message), _unowned(spans), _unowned(constants)
+    fault = _consts_fault(data, constants[0], constants[1], _unowned(pieces))
     if fault != OK:
         return fault
     if spans[2, 1] > len(data):
@@ -95,18 +101,35 @@ def _priorities_fault_at(data, span):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def _consts_fault(data, template, pieces):  # pragma: no cover - compiled
+def _touch(data, pieces, spans):  # pragma: no cover - compiled
+    """Load one byte of every cache line that the checks will read, with no branch between the loads, so that the
+    memory fetches them all at once rather than one miss after another; returns their sum, for the caller to test."""
+    n, acc = len(data), 0
+    for p in range(pieces.shape[0]):
+        acc += data[max(min(pieces[p, 0], n - 1), 0)]
+    for s in range(spans.shape[0]):
+        for i in range(min(spans[s, 0], n), min(spans[s, 1], n), 64):
+            acc += data[i]
+    return acc
+
+
+@numba.njit(cache=True, nogil=True)
+def _consts_fault(data, template, loose, pieces):  # pragma: no cover - compiled
     """OK where data holds the constant pieces (rows: offset in data, start, stop in template), NOT_CANONICAL where a
-    byte differs, TRUNCATED where data ends inside them (never reading past it)."""
+    byte differs, TRUNCATED where data ends inside them (never reading past it), LOOSE where only bytes that `loose`
+    marks differ, each one ASCII."""
     n = len(data)
+    fault = OK
     for p in range(pieces.shape[0]):
         at, start, stop = pieces[p, 0], pieces[p, 1], pieces[p, 2]
         for j in range(stop - start):
             if at + j >= n:
                 return TRUNCATED
             if data[at + j] != template[start + j]:
-                return NOT_CANONICAL
-    return OK
+                if not loose[start + j] or data[at + j] >= 0x80:
+                    return NOT_CANONICAL
+                fault = LOOSE
+    return fault
 
 
 @numba.njit(cache=True, nogil=True)
@@ -222,7 +245,7 @@ def cells_fault(positions, trail, height, width):  # pragma: no cover - compiled
 
 
 #: What priorities_fault returns beside OK: a NaN or infinite priority, or (all finite) a negative one;
-#: canonical_priorities_fault's also: a negative index or generation.
+#: _canonical_priorities_fault's also: a negative index or generation.
 NON_FINITE, NEGATIVE, INDEX, GENERATION = 1, 2, 3, 4
 
 

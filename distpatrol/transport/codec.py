@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import msgpack
 import numpy as np
 
-from distpatrol.transport import checks, skim
+from distpatrol.transport import checks, screen, skim
 from distpatrol.transport.keys import NETS
 from distpatrol.types import Sample, SampleInfo, StepBatch, StepState, WeightsMsg
 
@@ -47,7 +47,8 @@ _VAE_EXAMPLE_KEYS = frozenset({"v", "k", "worker", "visited", "samples", "truth"
 
 
 class DecodeError(ValueError):
-    """A message that must be dropped; `reason` is one of REASONS."""
+    """A message that must be dropped; `reason` is one of REASONS, or "worker" or "duplicate" for a StepBatch refused on
+    its sender's header (`Codec.read_step_batch`)."""
 
     def __init__(self, reason: str, detail: str):  # no base __init__: made on every refusal, so kept cheap
         self.reason, self.detail = reason, detail
@@ -188,8 +189,11 @@ class Codec:
         self._rows: dict[int, _Rows] = {}
         self._layouts: dict[int, _StepLayout] = {}
         self._priority_layouts: dict[int, _PriorityLayout] = {}
-        self._skim_spec = _skim_spec(self._rows_of(1))
-        """The arrays' dtype strings, shapes (past the rows), ranks and item sizes, for skim.read."""
+        own = (limits.max_message_bytes, SCHEMA_VERSION, limits.height, limits.width, limits.max_lakes, limits.max_sample)
+        self._screen_spec = screen.pack_spec(own, *_skim_spec(self._rows_of(1)))
+        """The limits, and the arrays' dtype strings, shapes (past the rows), ranks and item sizes, for `screen`."""
+        self._skim_spec = screen.unpack_spec(self._screen_spec)[1:]
+        """The same arrays, for skim.read."""
 
     def warm_up(self) -> None:
         """Load the decoders' compiled checks now, so that the first message served does not wait for them.
@@ -217,7 +221,7 @@ class Codec:
             agent=zeros, action=zeros, reward=floats, discount=floats, version=zeros,
         )
         codec.decode_step_batch(codec.encode_step_batch(batch))
-        codec._read_step_batch(codec.encode_step_batch(batch))  # as a message in another key order is read...
+        codec._skim_step_batch(codec.encode_step_batch(batch))  # as a message in another key order is read...
         codec._unpack_step_batch(codec.encode_step_batch(batch))  # ...and one that skim leaves to msgpack
         wrong = codec.encode_step_batch(dataclasses.replace(batch, valid=np.ones((1, 2), bool)))
         for decode in (codec.decode_step_batch, codec._unpack_step_batch):  # skimmed, and through msgpack
@@ -255,51 +259,50 @@ class Codec:
             valid=_wire("valid", batch.valid, _BOOL),
         )
 
-    def decode_step_batch(self, data: bytes, ints: tuple[int, int, int] | None = None) -> StepBatch:
+    def decode_step_batch(self, data: bytes) -> StepBatch:
         """A StepBatch of 1..max_lakes distinct lakes in [0, max_lakes), or DecodeError (`read_step_batch`, raised)."""
-        batch = self.read_step_batch(data, ints)
+        batch = self.read_step_batch(data)
         if type(batch) is DecodeError:
             raise batch
         return batch
 
-    def read_step_batch(self, data: bytes, ints: tuple[int, int, int] | None = None) -> StepBatch | DecodeError:
+    def read_step_batch(self, data: bytes, worker: int = screen.ANY_WORKER, next_seq: int = 0) -> StepBatch | DecodeError:
         """`decode_step_batch` for receivers: the DecodeError of a refused message is returned, not raised.
 
-        A message in the canonical layout (what `encode_step_batch` writes) is read in place
-        (`_StepLayout.read`; `ints`: what `peek_step_ints` read of it already); any other is
-        skimmed (`skim`), or goes through msgpack and the checks field by field, which all name
-        the fault of a message as the msgpack path does.
+        One compiled call (`screen.step_batch`) judges a message: in the canonical layout (what
+        `encode_step_batch` writes) it is checked and viewed in place; in any other it is skimmed
+        (`skim`), or left to msgpack and the checks field by field; all name the fault of a message
+        as the msgpack path does. Given the sender's `worker` id (a negative one: no worker, so every
+        batch is another's), a canonical batch of another worker (reason "worker") or with a
+        sequence number in (0, next_seq) ("duplicate") is refused on its header, its arrays unread.
         """
-        lim = self.limits
-        if type(data) is bytes and len(data) <= lim.max_message_bytes:
-            rows = _peek_rows(data)
-            if rows is not None and 1 <= rows <= lim.max_lakes:
-                batch = self._step_layout(rows).read(data, self, ints)
-                if batch is not None:
-                    return batch
-        return self._read_step_batch(data)
-
-    def peek_step_ints(self, data: bytes) -> tuple[int, int, int] | None:
-        """(worker, seq, version) of a StepBatch in the canonical layout, read without decoding it; None for any other.
-
-        For refusing a message on its header (another worker's, a replayed sequence) before paying for its arrays.
-        """
-        if type(data) is bytes and len(data) <= self.limits.max_message_bytes:
-            rows = _peek_rows(data)
-            if rows is not None and 1 <= rows <= self.limits.max_lakes:
-                return _read_ints(data, self._step_layout(rows).end)
-        return None
-
-    def _read_step_batch(self, data: bytes) -> StepBatch | DecodeError:
-        """`read_step_batch` for a message in any key order (and every refused one): skimmed, else through msgpack."""
-        error = _unparsed_fault(data, self.limits.max_message_bytes)
-        if error is not None:
-            return error
-        if type(data) is bytes:
-            batch = self._skim_step_batch(data)
-            if batch is not None:
-                return batch
-        return _returned(self._unpack_step_batch, data)
+        if type(data) is not bytes:
+            return _returned(self._unpack_step_batch, data)
+        rows = _peek_rows(data)
+        if rows is not None and 1 <= rows <= self.limits.max_lakes and len(data) <= self.limits.max_message_bytes:
+            layout = self._step_layout(rows)
+        else:
+            error = _unparsed_fault(data, self.limits.max_message_bytes)  # quicker than a compiled call
+            if error is not None:
+                return error
+            layout = _NO_LAYOUT
+        code, which, w, s, v = screen.step_batch(data, worker, next_seq, layout.screen_bytes, layout.screen_table,
+                                                 self._screen_spec)
+        if code == screen.IN_PLACE:
+            lakes, first, idleness, estimate, positions, active, trail, actions, rewards, terminated, valid = layout.views(data)
+            state = StepState(idleness, estimate, positions, active, trail)
+            return StepBatch(w, s, v, lakes, first, state, actions, rewards, terminated, valid)
+        if code == screen.SKIMMED:
+            return self._skim_step_batch(data)
+        if code == skim.FALLBACK:
+            return _returned(self._unpack_step_batch, data)
+        if code == checks.TRUNCATED:  # a prefix of the layout: msgpack would find it incomplete
+            return DecodeError("malformed", f"cut short: {len(data)} bytes, a StepBatch of this layout has {layout.end}+")
+        if code == screen.WORKER:
+            return DecodeError("worker", "a batch of another worker than its key's")
+        if code == screen.DUPLICATE:
+            return DecodeError("duplicate", "a sequence number taken in already")
+        return self._skim_fault(code, which)
 
     def _unpack_step_batch(self, data: bytes) -> StepBatch:
         """`decode_step_batch` through msgpack, the reference that `_skim_step_batch` and the in-place read follow."""
@@ -332,7 +335,7 @@ class Codec:
         or the DecodeError of the fault the msgpack path would find first."""
         lim = self.limits
         view = _ndarray((len(data),), _U8, data)
-        code, which, info = skim.read(view, lim.max_message_bytes, _SKIM_KIND, *self._skim_spec,
+        code, which, info = skim.read(view, lim.max_message_bytes, screen.STEP_KIND, *self._skim_spec,
                                       SCHEMA_VERSION, lim.height, lim.width, lim.max_lakes)
         if code == skim.FALLBACK:
             return None
@@ -464,41 +467,41 @@ class Codec:
     def read_priorities(self, data: bytes) -> Priorities | DecodeError:
         """`decode_priorities` for receivers: the DecodeError returned, not raised.
 
-        Read in place in the canonical layout; any other message is skimmed (`skim.read_priorities`), or goes
-        through msgpack, with the same reason for a refusal.
+        Judged like a StepBatch (`screen.priorities`): read in place in the canonical layout; any other
+        message is skimmed (`skim.read_priorities`), or goes through msgpack, with the same reason for a refusal.
         """
-        lim = self.limits
-        if type(data) is bytes and len(data) <= lim.max_message_bytes:
-            rows = _peek_rows(data, _PRIORITY_HEAD, _PRIORITY_ROWS_AT)
-            if rows is not None and 1 <= rows <= lim.max_sample:
-                update = self._priority_layout(rows).read(data)
-                if update is not None:
-                    return update
-        error = _unparsed_fault(data, lim.max_message_bytes)
-        if error is not None:
-            return error
-        if type(data) is bytes:
-            update = self._skim_priorities(data)
-            if update is not None:
-                return update
-        return _returned(self._unpack_priorities, data)
+        if type(data) is not bytes:
+            return _returned(self._unpack_priorities, data)
+        rows = _peek_rows(data, _PRIORITY_HEAD, _PRIORITY_ROWS_AT)
+        if rows is not None and 1 <= rows <= self.limits.max_sample and len(data) <= self.limits.max_message_bytes:
+            layout = self._priority_layout(rows)
+        else:
+            error = _unparsed_fault(data, self.limits.max_message_bytes)
+            if error is not None:
+                return error
+            layout = _NO_LAYOUT
+        code, which = screen.priorities(data, layout.screen_bytes, layout.screen_table, self._screen_spec)
+        if code == screen.IN_PLACE:
+            return Priorities(*layout.views(data))
+        if code == screen.SKIMMED:
+            return self._skim_priorities(data)
+        if code == skim.FALLBACK:
+            return _returned(self._unpack_priorities, data)
+        if code == checks.TRUNCATED:
+            return DecodeError("malformed", f"cut short: {len(data)} bytes, a priority update of this layout has {layout.end}")
+        return _priorities_fault(code, which)
 
     def _skim_priorities(self, data: bytes) -> Priorities | DecodeError | None:
         """The update as `skim.read_priorities` reads it from the bytes, None where it leaves the message to msgpack, or
         the DecodeError of the fault the msgpack path would find first."""
         view = _ndarray((len(data),), _U8, data)
         code, which, info = skim.read_priorities(
-            view, self.limits.max_message_bytes, _PRIORITIES_KIND, SCHEMA_VERSION, self.limits.max_sample
+            view, self.limits.max_message_bytes, screen.PRIORITIES_KIND, SCHEMA_VERSION, self.limits.max_sample
         )
         if code == skim.FALLBACK:
             return None
-        if code in _PRIORITY_VALUE_FAULTS:
-            return DecodeError("value", f"{_PRIORITY_VALUE_FAULTS[code]}: expected values >= 0")
-        if code == checks.NON_FINITE:
-            return _non_finite("priorities")
         if code != checks.OK:
-            name = skim.PRIORITY_FIELDS[which] if which >= 0 else None
-            return _skimmed_fault(code, name, "priorities", _PRIORITY_KEYS if name is None else _ARRAY_KEYS)
+            return _priorities_fault(code, which)
         arrays = []
         for field, dtype in enumerate((_I64, _I64, _F64)):
             array = np.ndarray((which,), dtype, data, skim.priorities_array_at(info, field))
@@ -703,33 +706,44 @@ class _Layout:
     generic decoder accepts them too.
     """
 
-    __slots__ = ("fields", "consts", "end", "template", "const_table", "spans", "record", "arrays", "multibyte")
+    __slots__ = ("fields", "consts", "end", "screen_bytes", "screen_table", "record", "arrays", "multibyte")
 
-    def __init__(self, head: bytes, fields: tuple[_Field, ...], span_names: tuple[str, ...]):
+    def __init__(self, head: bytes, fields: tuple[_Field, ...], span_names: tuple[str, ...], walk, tail: bytes = b""):
         self.fields = fields
         self.consts: list[tuple[bytes, int]] = []
         """(piece, offset) of the constant bytes before each array's data."""
-        holes, piece, at = [], bytearray(head), 0
+        holes, loose, piece, at, length = [], [], bytearray(head), 0, 0
         for spec in fields:
             key = spec.name.rsplit(".", 1)[-1]
             if spec.name == "state.idleness":
                 piece += msgpack.packb("state") + b"\x85"
-            piece += b"".join(msgpack.packb(x) for x in (key, {"s": spec.dims, "d": spec.dtype_str, "b": b""}))
-            piece = piece[: -len(_EMPTY_BIN)] + _bin_header(spec.nbytes)  # the empty bin, replaced by the real one's header
+            piece += msgpack.packb(key) + b"\x83" + msgpack.packb("s") + msgpack.packb(spec.dims) + msgpack.packb("d")
+            loose.append(length + len(piece) + 1)  # the dtype string's bytes, past its fixstr tag
+            piece += msgpack.packb(spec.dtype_str) + msgpack.packb("b") + _bin_header(spec.nbytes)
             self.consts.append((bytes(piece), at))
             at += len(piece)
+            length += len(piece)
             holes.append(at)
             at += spec.nbytes
             piece = bytearray()
         self.end = at
         """Where the arrays end (a StepBatch's worker, seq and version start)."""
-        self.template = np.frombuffer(b"".join(const for const, _ in self.consts), dtype=_U8)
+        template = np.frombuffer(b"".join(const for const, _ in self.consts), dtype=_U8)
+        mask = np.zeros(len(template), dtype=_U8)
+        for start, spec in zip(loose, fields):
+            assert bytes(template[start : start + len(spec.dtype_str)]) == spec.dtype_str.encode()
+            mask[start : start + len(spec.dtype_str)] = 1
+        self.screen_bytes = np.stack([template, mask])
+        """The constant bytes, and a mask of those that may differ in a message of this structure (dtype strings)."""
         starts = np.cumsum([0] + [len(const) for const, _ in self.consts])
-        self.const_table = np.array([(at, start, stop) for (_, at), start, stop in zip(self.consts, starts, starts[1:])])
-        """(offset in the message, start, stop in `template`) of each constant piece, for the compiled check."""
+        pieces = [(at, start, stop) for (_, at), start, stop in zip(self.consts, starts, starts[1:])]
         span = {f.name: (hole, hole + f.nbytes) for f, hole in zip(fields, holes)}
-        self.spans = np.array([span[name] for name in span_names], dtype=np.int64)
-        """Where the checked arrays' bytes sit, in the rows the compiled check expects."""
+        message = b"".join(const + bytes(f.nbytes) for (const, _), f in zip(self.consts, fields)) + tail
+        code, _, walked = walk(np.frombuffer(message, dtype=_U8), len(message))
+        assert code == checks.OK, code
+        self.screen_table = screen.pack_layout(self.end, np.array(pieces), np.array([span[name] for name in span_names]),
+                                               walked)
+        """The pieces' offsets, the checked arrays' spans and skim's walk of a message in this layout, for `screen`."""
         names = [f"f{i}" for i in range(len(fields))]
         self.record = np.dtype({
             "names": names, "formats": [(f.dtype, f.shape) for f in fields], "offsets": holes, "itemsize": at,
@@ -765,29 +779,7 @@ class _StepLayout(_Layout):
     __slots__ = ()
 
     def __init__(self, *fields: _Field):
-        super().__init__(_STEP_HEAD, fields, _SPANS)
-
-    def read(self, data: bytes, codec: Codec, ints: tuple[int, int, int] | None = None) -> StepBatch | DecodeError | None:
-        """The StepBatch in `data`, None when `data` is not in this layout (`ints`: its ints, when read already), or
-        the DecodeError of a value fault, with the reason and detail the msgpack path would give."""
-        lim = codec.limits
-        fault = checks.canonical_step_fault(
-            _ndarray((len(data),), _U8, data), self.template, self.const_table, self.spans, lim.height, lim.width,
-            lim.max_lakes,
-        )
-        if fault == checks.NOT_CANONICAL:
-            return None
-        if fault == checks.TRUNCATED:  # a prefix of this layout: msgpack would find it incomplete
-            return DecodeError("malformed", f"cut short: {len(data)} bytes, a StepBatch of this layout has {self.end}+")
-        ints = ints or _read_ints(data, self.end)
-        if ints is None:  # the ints are checked first on the msgpack path
-            return None
-        if fault != checks.OK:
-            return codec._step_fault(fault)
-        arrays = self.views(data)
-        lakes, first, idleness, estimate, positions, active, trail, actions, rewards, terminated, valid = arrays
-        state = StepState(idleness, estimate, positions, active, trail)
-        return StepBatch(*ints, lakes, first, state, actions, rewards, terminated, valid)
+        super().__init__(_STEP_HEAD, fields, _SPANS, skim.walk, _pack_ints(0, 0, 0))
 
 
 class _PriorityLayout(_Layout):
@@ -796,23 +788,19 @@ class _PriorityLayout(_Layout):
     __slots__ = ()
 
     def __init__(self, *fields: _Field):
-        super().__init__(_PRIORITY_HEAD, fields, tuple(f.name for f in fields))
+        super().__init__(_PRIORITY_HEAD, fields, tuple(f.name for f in fields), skim.walk_priorities)
 
-    def read(self, data: bytes) -> Priorities | DecodeError | None:
-        """The update in `data`, None when `data` is not in this layout, or the DecodeError of a value fault, with the
-        reason and detail the msgpack path would give."""
-        fault = checks.canonical_priorities_fault(
-            _ndarray((len(data),), _U8, data), self.template, self.const_table, self.spans
-        )
-        if fault == checks.NOT_CANONICAL or (fault != checks.TRUNCATED and len(data) != self.end):
-            return None
-        if fault == checks.TRUNCATED:
-            return DecodeError("malformed", f"cut short: {len(data)} bytes, a priority update of this layout has {self.end}")
-        if fault == checks.NON_FINITE:
-            return _non_finite("priorities")
-        if fault != checks.OK:
-            return DecodeError("value", f"{_PRIORITY_VALUE_FAULTS[fault]}: expected values >= 0")
-        return Priorities(*self.views(data))
+
+class _NoLayout:
+    """What the screen gets in place of a layout for a message that does not start as a canonical one (end -1)."""
+
+    __slots__ = ()
+    screen_bytes = np.zeros((2, 0), dtype=_U8)
+    screen_table = screen.pack_layout(-1, np.zeros((0, 3)), np.zeros((0, 2)), np.zeros(0, np.int64))
+    end = -1
+
+
+_NO_LAYOUT = _NoLayout()
 
 
 #: A StepBatch message's first bytes: a map of 12 entries, the schema version and the kind.
@@ -822,12 +810,10 @@ _ROWS_AT = len(_STEP_HEAD) + len(msgpack.packb("lakes") + b"\x83" + msgpack.pack
 #: A priority update's first bytes, and where its row count sits in the canonical layout.
 _PRIORITY_HEAD = b"\x85" + b"".join(msgpack.packb(x) for x in ("v", SCHEMA_VERSION, "k", "priorities"))
 _PRIORITY_ROWS_AT = len(_PRIORITY_HEAD) + len(msgpack.packb("index") + b"\x83" + msgpack.packb("s")) + 1
-#: The arrays named by canonical_priorities_fault's value codes (NON_FINITE aside).
+#: The arrays named by _canonical_priorities_fault's value codes (NON_FINITE aside).
 _PRIORITY_VALUE_FAULTS = {checks.INDEX: "index", checks.NEGATIVE: "priorities", checks.GENERATION: "generation"}
 #: The keys of the ints that end a canonical StepBatch.
 _INT_KEYS = tuple(msgpack.packb(key) for key in ("worker", "seq", "version"))
-#: Bytes after a msgpack unsigned-int tag.
-_UINT_BYTES = {0xCC: 1, 0xCD: 2, 0xCE: 4, 0xCF: 8}
 
 
 _EMPTY_BIN = msgpack.packb(b"")
@@ -838,7 +824,7 @@ def _bin_header(nbytes: int) -> bytes:
     return msgpack.packb(bytes(nbytes))[:-nbytes] if nbytes else _EMPTY_BIN
 
 
-#: The layout fields whose bytes checks.canonical_step_fault reads, in its SPAN_* order.
+#: The layout fields whose bytes checks._canonical_step_fault reads, in its SPAN_* order.
 _SPANS = ("lakes", "first", "state.positions", "state.active", "state.trail", "actions", "rewards", "terminated", "valid")
 #: The bool arrays named by checks' *_BOOL codes.
 _BOOL_FIELDS = {
@@ -883,31 +869,6 @@ def _pack_ints(worker: int, seq: int, version: int) -> bytes:
     """The end of a canonical StepBatch: its three ints with their keys."""
     key_worker, key_seq, key_version = _INT_KEYS
     return b"".join((key_worker, msgpack.packb(worker), key_seq, msgpack.packb(seq), key_version, msgpack.packb(version)))
-
-
-def _read_ints(data: bytes, at: int) -> tuple[int, int, int] | None:
-    """The three ints that end a canonical StepBatch at `at`, each in [0, 2**63); None otherwise."""
-    values = []
-    for key in _INT_KEYS:
-        if not data.startswith(key, at):
-            return None
-        at += len(key)
-        if at >= len(data):
-            return None
-        tag = data[at]
-        if tag < 0x80:
-            values.append(tag)
-            at += 1
-            continue
-        size = _UINT_BYTES.get(tag)
-        if size is None:
-            return None
-        value = int.from_bytes(data[at + 1 : at + 1 + size], "big")
-        if at + 1 + size > len(data) or value > _INT64_MAX:
-            return None
-        values.append(value)
-        at += 1 + size
-    return tuple(values) if at == len(data) else None
 
 
 def _take(value, field: _Field) -> np.ndarray:
@@ -1035,6 +996,16 @@ def _unparsed_fault(data: bytes, max_bytes: int) -> DecodeError | None:
     return None
 
 
+def _priorities_fault(code: int, which: int) -> DecodeError:
+    """The DecodeError of a priority update's fault: a value code of checks, or (which: skim.PRIORITY_FIELDS) skim's."""
+    if code in _PRIORITY_VALUE_FAULTS:
+        return DecodeError("value", f"{_PRIORITY_VALUE_FAULTS[code]}: expected values >= 0")
+    if code == checks.NON_FINITE:
+        return _non_finite("priorities")
+    name = skim.PRIORITY_FIELDS[which] if which >= 0 else None
+    return _skimmed_fault(code, name, "priorities", _PRIORITY_KEYS if name is None else _ARRAY_KEYS)
+
+
 def _parse(data: bytes, kind: str, keys: frozenset, max_bytes: int) -> dict:
     """`_unpack` past `_unparsed_fault`: the msgpack parse, then the version, kind and keys."""
     try:
@@ -1120,11 +1091,6 @@ def _nonnegative(array: np.ndarray, name: str) -> np.ndarray:
     if not checks.within(array, 0, _INT64_MAX):
         raise DecodeError("value", f"{name}: expected values >= 0")
     return array
-
-
-#: The kinds a StepBatch and a priority update name, for skim.
-_SKIM_KIND = np.frombuffer(b"step_batch", dtype=_U8)
-_PRIORITIES_KIND = np.frombuffer(b"priorities", dtype=_U8)
 
 
 def _skim_spec(fields: _Rows) -> tuple:

@@ -272,7 +272,7 @@ def _value(data, at, max_bin, table, field, stack):  # pragma: no cover - compil
 
 
 @numba.njit(cache=True, nogil=True)
-def _walk(data, max_bin):  # pragma: no cover - compiled
+def walk(data, max_bin):  # pragma: no cover - compiled
     """(code, unknown, info) of one pass over a StepBatch message: msgpack would unpack it (OK), MALFORMED, or FALLBACK.
 
     info holds where each top-level key's value starts (-1: absent; TOP order), then each state key's (STATE
@@ -284,7 +284,7 @@ def _walk(data, max_bin):  # pragma: no cover - compiled
 
 @numba.njit(cache=True, nogil=True)
 def _walk_map(message, max_bin, lo, n_top, field_of, state_key, n_fields):  # pragma: no cover - compiled
-    """`_walk` for a message whose top-level keys are the key table's rows lo..lo+n_top: field_of[k] is the array
+    """`walk` for a message whose top-level keys are the key table's rows lo..lo+n_top: field_of[k] is the array
     of top key k (-1: none), state_key the one holding the state map (-1: none), n_fields the arrays.
 
     The helpers get unowned views (`distpatrol.unowned`) of the message and of one scratch array: info, then
@@ -482,8 +482,8 @@ def _judge(message, walked, unknown, kind, dtypes, shapes, ndims, itemsizes, ver
 @numba.njit(cache=True, nogil=True)
 def read(data, max_bin, kind, dtypes, shapes, ndims, itemsizes, version, height, width,
          max_lakes):  # pragma: no cover - compiled
-    """(code, which, info) of a StepBatch message: _walk's FALLBACK or MALFORMED, else _judge's code and which."""
-    code, unknown, info = _walk(data, max_bin)
+    """(code, which, info) of a StepBatch message: walk's FALLBACK or MALFORMED, else _judge's code and which."""
+    code, unknown, info = walk(data, max_bin)
     if code != checks.OK:
         return code, -1, info
     code, which = _judge(data, info, unknown, kind, dtypes, shapes, ndims, itemsizes, version, height, width, max_lakes)
@@ -507,8 +507,8 @@ def array_at(info: np.ndarray, field: int) -> int:
 
 
 @numba.njit(cache=True, nogil=True)
-def _walk_priorities(data, max_bin):  # pragma: no cover - compiled
-    """`_walk` for a priority update: info holds where each PRIORITY_TOP key's value starts (-1: absent), room for
+def walk_priorities(data, max_bin):  # pragma: no cover - compiled
+    """`walk` for a priority update: info holds where each PRIORITY_TOP key's value starts (-1: absent), room for
     a state it has none of, then a row of _COLUMNS per array map (PRIORITY_FIELDS order)."""
     return _walk_map(data, max_bin, _P_TOP, _N_P, _P_FIELD_OF, -1, 3)
 
@@ -555,8 +555,8 @@ def _judge_priorities(message, walked, unknown, kind, version, max_rows):  # pra
 
 @numba.njit(cache=True, nogil=True)
 def read_priorities(data, max_bin, kind, version, max_rows):  # pragma: no cover - compiled
-    """(code, which, info) of a priority update: _walk_priorities' FALLBACK or MALFORMED, else _judge_priorities'."""
-    code, unknown, info = _walk_priorities(data, max_bin)
+    """(code, which, info) of a priority update: walk_priorities' FALLBACK or MALFORMED, else _judge_priorities'."""
+    code, unknown, info = walk_priorities(data, max_bin)
     if code != checks.OK:
         return code, -1, info
     code, which = _judge_priorities(data, info, unknown, kind, version, max_rows)

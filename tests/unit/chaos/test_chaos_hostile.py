@@ -16,8 +16,8 @@ def test_every_hostile_kind_is_refused_counted_and_kept_out_of_the_buffer():
     assert 1200 * 4 * 4 - 9 * 4 * 4 <= result["valid_inserted"] == result["valid_expected"] < 1200 * 4 * 4
     assert set(result["hostile_by_kind"]) == set(KINDS)
     assert sum(result["dropped_by_reason"].values()) == result["rejected"]  # the empty messages' phase counts apart
-    assert 0 < result["floor_rate_ratio"] and 0 < result["valid_rate_ratio"]
-    assert set(result["refusal_us_by_kind"]) == {*KINDS, "empty"} and min(result["refusal_us_by_kind"].values()) > 0
+    assert 0 < result["floor_rate_ratio"] and 0 < result["valid_rate_ratio"] and 0 < result["probe_rate_ratio"]
+    assert set(result["refusal_us_by_kind"]) == set(KINDS) and min(result["refusal_us_by_kind"].values()) > 0
     # each kind lands on the reason that names it
     assert {"malformed", "oversized", "dtype", "shape", "non_finite", "version", "duplicate", "worker", "value"} <= set(
         result["dropped_by_reason"]

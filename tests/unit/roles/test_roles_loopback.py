@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 
@@ -79,16 +80,17 @@ def test_a_replayed_message_counts_as_a_duplicate(cfg, bus):
     assert service.buffer.gaps == 0
 
 
-def test_a_replayed_or_misrouted_message_is_refused_on_its_header_without_decoding_its_arrays(cfg, bus, monkeypatch):
+def test_a_replayed_or_misrouted_message_is_refused_on_its_header_before_its_arrays(cfg, bus):
     service, actor, keys, sent = _two_steps_sent(cfg, bus)
-    decoded = []
-    read = service.codec.read_step_batch
-    monkeypatch.setattr(service.codec, "read_step_batch", lambda data, ints=None: decoded.append(data) or read(data, ints))
-    LoopbackTransport(bus).publisher(keys.transitions(0)).put(sent[1])  # replayed
-    LoopbackTransport(bus).publisher(keys.transitions(1)).put(sent[1])  # worker 0's batch on worker 1's key
-    assert service.stats()["dropped"] == {"duplicate": 1, "worker": 1} and decoded == []
+    batch = service.codec.decode_step_batch(sent[1])
+    rewards = batch.rewards.copy()
+    rewards[0] = np.nan  # a fault in the arrays, which the header's is met before
+    bad = service.codec.encode_step_batch(dataclasses.replace(batch, rewards=rewards))
+    LoopbackTransport(bus).publisher(keys.transitions(0)).put(bad)  # replayed
+    LoopbackTransport(bus).publisher(keys.transitions(1)).put(bad)  # worker 0's batch on worker 1's key
+    assert service.stats()["dropped"] == {"duplicate": 1, "worker": 1}
     actor.step()
-    assert len(decoded) == 1 and service.stats()["messages"] == actor.messages_sent
+    assert service.stats()["messages"] == actor.messages_sent
 
 
 def test_the_worker_of_each_key_is_kept_for_a_bounded_number_of_keys_and_parsed_past_it(cfg, bus, monkeypatch):

@@ -17,7 +17,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from distpatrol.transport import checks, skim
+from distpatrol.transport import checks, screen, skim
 from distpatrol.transport import codec as codec_module
 from distpatrol.transport.codec import REASONS, SCHEMA_VERSION, Codec, DecodeError, DropCounts, Limits
 from distpatrol.types import Sample, SampleInfo, StepBatch, StepState, WeightsMsg
@@ -541,9 +541,9 @@ def test_threads_encode_and_decode_at_once():
 
 
 def _kernels() -> dict:
-    """The checks and skim kernels the decoders call (the private ones are compiled into them)."""
+    """The checks, skim and screen kernels the decoders call (the private ones are compiled into them)."""
     return {
-        name: value for module in (checks, skim) for name, value in vars(module).items()
+        f"{module.__name__}.{name}": value for module in (checks, skim, screen) for name, value in vars(module).items()
         if isinstance(value, numba.core.dispatcher.Dispatcher) and not name.startswith("_")
     }
 
@@ -551,7 +551,7 @@ def _kernels() -> dict:
 def test_warm_up_compiles_every_check_the_decoders_call():
     CODEC.warm_up()
     signatures = {name: list(kernel.signatures) for name, kernel in _kernels().items()}
-    assert len(signatures) == 11 and all(signatures.values())
+    assert len(signatures) == 14 and all(signatures.values()), signatures
     CODEC.decode_step_batch(CODEC.encode_step_batch(random_batch()))
     CODEC.decode_sample(CODEC.encode_sample(random_sample(), 1))
     CODEC.decode_priorities(CODEC.encode_priorities(np.arange(3), np.arange(3), np.ones(3)))
@@ -567,10 +567,10 @@ def test_compiled_checks_load_from_the_cache_in_a_fresh_process():
     CODEC.warm_up()  # compiles, and writes the cache, where this process is the first
     script = (
         "import json, numba\n"
-        "from distpatrol.transport import checks, skim\n"
+        "from distpatrol.transport import checks, screen, skim\n"
         "from distpatrol.transport.codec import Codec, Limits\n"
         "Codec(Limits(n_agents=2, height=3, width=4, trail_length=2)).warm_up()\n"
-        "kernels = [v for m in (checks, skim) for k, v in vars(m).items() if isinstance(v, numba.core.dispatcher.Dispatcher) and k[0] != '_']\n"
+        "kernels = [v for m in (checks, skim, screen) for k, v in vars(m).items() if isinstance(v, numba.core.dispatcher.Dispatcher) and k[0] != '_']\n"
         "print(json.dumps([[sum(k.stats.cache_hits.values()), sum(k.stats.cache_misses.values())] for k in kernels]))\n"
     )
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True)
@@ -627,6 +627,16 @@ def test_a_big_message_leaves_no_big_packer_behind(monkeypatch):
 
 
 # ---------------------------------------------------------------------------------------------- in-place read
+def screened(data: bytes, kind: str = "step_batch") -> int:
+    """The compiled screen's code for `data`, a message that starts as a canonical one of its kind."""
+    if kind == "step_batch":
+        layout = CODEC._step_layout(codec_module._peek_rows(data))
+        args = (screen.ANY_WORKER, 0, layout.screen_bytes, layout.screen_table, CODEC._screen_spec)
+        return screen.step_batch(data, *args)[0]
+    layout = CODEC._priority_layout(codec_module._peek_rows(data, codec_module._PRIORITY_HEAD, codec_module._PRIORITY_ROWS_AT))
+    return screen.priorities(data, layout.screen_bytes, layout.screen_table, CODEC._screen_spec)[0]
+
+
 def _same_as_msgpack(data: bytes, kind: str = "step_batch") -> None:
     """The decoder of `kind` (in place where it can), its returning reader and the msgpack path refuse `data` for the
     same reason, or agree on what it holds."""
@@ -647,7 +657,7 @@ def _same_as_msgpack(data: bytes, kind: str = "step_batch") -> None:
 def test_step_batches_are_written_canonically_and_read_in_place(rows):
     data = CODEC.encode_step_batch(random_batch(rows=rows))
     assert msgpack.packb(msgpack.unpackb(data)) == data  # what msgpack writes for the same map
-    assert type(CODEC._step_layout(rows).read(data, CODEC)) is StepBatch
+    assert screened(data) == screen.IN_PLACE
     assert_same(CODEC._unpack_step_batch(data), CODEC.decode_step_batch(data))
 
 
@@ -711,11 +721,13 @@ def test_a_step_batch_cut_short_is_refused_in_place_as_malformed():
     data = CODEC.encode_step_batch(random_batch())
     layout = CODEC._step_layout(5)
     for cut in (codec_module._ROWS_AT + 3, layout.end // 2, layout.end - 1):
-        assert refusal(lambda d: layout.read(d, CODEC), data[:cut]) == "malformed"  # refused without msgpack
+        assert screened(data[:cut]) == checks.TRUNCATED  # refused without a walk or msgpack
+        assert refusal(CODEC.read_step_batch, data[:cut]) == "malformed"
         _same_as_msgpack(data[:cut])
     spliced = bytearray(data[: layout.end // 2])
-    spliced[20] ^= 0xFF  # a constant byte changed as well: not this layout, left to msgpack
-    assert layout.read(bytes(spliced), CODEC) is None
+    spliced[20] ^= 0xFF  # a constant byte changed as well (a key's, now not ASCII): not this layout, left to msgpack
+    assert screened(bytes(spliced)) == skim.FALLBACK
+    _same_as_msgpack(bytes(spliced))
 
 
 def test_value_faults_are_refused_in_place_as_the_msgpack_path_refuses_them():
@@ -723,16 +735,83 @@ def test_value_faults_are_refused_in_place_as_the_msgpack_path_refuses_them():
     rewards = batch.rewards.copy()
     rewards[1, 2] = np.nan
     data = bytearray(CODEC.encode_step_batch(dataclasses.replace(batch, rewards=rewards)))
-    assert refusal(lambda d: CODEC._step_layout(5).read(d, CODEC), bytes(data)) == "non_finite"
+    assert screened(bytes(data)) == checks.REWARDS and refusal(CODEC.read_step_batch, bytes(data)) == "non_finite"
     _same_as_msgpack(bytes(data))
     # a bad bool byte in `valid` comes after the rewards: their fault is met first, as on the msgpack path
     data[CODEC._step_layout(5).record.fields["f10"][1]] = 2
-    assert refusal(lambda d: CODEC._step_layout(5).read(d, CODEC), bytes(data)) == "non_finite"
+    assert screened(bytes(data)) == checks.REWARDS and refusal(CODEC.read_step_batch, bytes(data)) == "non_finite"
     _same_as_msgpack(bytes(data))
     # in `first`, before the rewards: the bool fault is met first
     data[CODEC._step_layout(5).record.fields["f1"][1]] = 2
     assert reason(CODEC.decode_step_batch, bytes(data)) == "value"
     _same_as_msgpack(bytes(data))
+
+
+def _dtype_at(layout, field: int) -> int:
+    """Where the dtype string of array `field` (layout order) sits in a message of `layout`."""
+    start = np.flatnonzero(layout.screen_bytes[1])[3 * field]
+    piece, offset = layout.consts[field]
+    return offset + int(start) - sum(len(p) for p, _ in layout.consts[:field])
+
+
+def _loose(data: bytes, layout, kind: str = "step_batch") -> bool:
+    """Whether the canonical check finds `data` of `layout`'s structure with other dtype strings (checks.LOOSE)."""
+    _, pieces, spans, _ = screen._unpack_layout(layout.screen_table)
+    view = np.frombuffer(data, np.uint8)
+    if kind == "step_batch":
+        code = checks._canonical_step_fault(view, layout.screen_bytes, pieces, spans, H, W, LIMITS.max_lakes)
+    else:
+        code = checks._canonical_priorities_fault(view, layout.screen_bytes, pieces, spans)
+    return code == checks.LOOSE
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    field=st.integers(0, len(skim.FIELDS) - 1),
+    dtype=st.one_of(st.sampled_from([b"<f4", b"<f8", b"|u1", b"<i2", b"|b1", b"<i8"]), st.binary(min_size=3, max_size=3)),
+    faults=st.lists(st.sampled_from([_bad_cells, _bad_lakes, _bad_actions, _bad_rewards]), max_size=2),
+)
+def test_a_canonical_step_batch_with_another_dtype_string_gets_the_msgpack_paths_outcome(field, dtype, faults):
+    """Judged from its layout's walk, without one of its own, where its other bytes are the layout's."""
+    data = edit(CODEC.encode_step_batch(random_batch()), lambda m: [f(m) for f in faults])
+    layout = CODEC._step_layout(5)
+    at = _dtype_at(layout, field)
+    assert data[at : at + 3] == layout.fields[field].dtype_str.encode()
+    changed = data[:at] + dtype + data[at + 3 :]
+    assert _loose(changed, layout) == (changed != data and max(dtype) < 0x80)
+    _same_as_msgpack(changed)
+
+
+@pytest.mark.parametrize("field", range(3))
+@pytest.mark.parametrize("dtype", [b"<f4", b"<i8", b"<f8", b"\xff<8"])
+def test_a_canonical_priority_update_with_another_dtype_string_gets_the_msgpack_paths_outcome(field, dtype):
+    data = CODEC.encode_priorities(np.arange(4), np.zeros(4, np.int64), np.ones(4))
+    layout = CODEC._priority_layout(4)
+    at = _dtype_at(layout, field)
+    changed = data[:at] + dtype + data[at + 3 :]
+    assert _loose(changed, layout, "priorities") == (changed != data and max(dtype) < 0x80)
+    _same_as_msgpack(changed, "priorities")
+
+
+@pytest.mark.parametrize(("worker", "next_seq", "expected"), [
+    (3, 0, None), (3, 7, None), (3, 8, "duplicate"), (2, 0, "worker"), (-2, 0, "worker"), (screen.ANY_WORKER, 99, None),
+])
+def test_a_batch_of_another_worker_or_a_sequence_number_taken_in_is_refused_on_its_header(worker, next_seq, expected):
+    batch = dataclasses.replace(random_batch(), worker=3, seq=7)
+    result = CODEC.read_step_batch(CODEC.encode_step_batch(batch), worker, next_seq)
+    if expected is None:
+        assert_same(batch, result)
+    else:
+        assert isinstance(result, DecodeError) and result.reason == expected
+    rewards = batch.rewards.copy()
+    rewards[0, 0] = np.nan  # a fault in the arrays: the header is judged first
+    result = CODEC.read_step_batch(CODEC.encode_step_batch(dataclasses.replace(batch, rewards=rewards)), worker, next_seq)
+    assert result.reason == (expected or "non_finite")
+
+
+def test_a_restarted_worker_s_first_batch_is_taken_whatever_came_before():
+    batch = dataclasses.replace(random_batch(), worker=3, seq=0)
+    assert_same(batch, CODEC.read_step_batch(CODEC.encode_step_batch(batch), 3, 10**6))
 
 
 # ---------------------------------------------------------------------------------------------- skim
@@ -897,7 +976,7 @@ def test_priorities_are_written_canonically_and_read_in_place(rows):
     rng = np.random.default_rng(rows)
     data = CODEC.encode_priorities(rng.integers(0, 99, rows), rng.integers(0, 9, rows), rng.random(rows))
     assert msgpack.packb(msgpack.unpackb(data)) == data  # what msgpack writes for the same map
-    assert type(CODEC._priority_layout(rows).read(data)) is codec_module.Priorities
+    assert screened(data, "priorities") == screen.IN_PLACE
     assert_same(CODEC._unpack_priorities(data), CODEC.decode_priorities(data))
 
 
@@ -913,7 +992,8 @@ def test_priority_values_are_refused_in_place_as_the_msgpack_path_refuses_them(f
     if expected is None:
         assert CODEC.decode_priorities(data).priorities[2] == 0.0
     else:
-        assert refusal(CODEC._priority_layout(4).read, data) == expected  # refused in place, without msgpack
+        assert screened(data, "priorities") in (checks.INDEX, checks.GENERATION, checks.NEGATIVE, checks.NON_FINITE)
+        assert refusal(CODEC.read_priorities, data) == expected  # refused in place, without a walk or msgpack
     _same_as_msgpack(data, "priorities")
 
 
