@@ -194,6 +194,8 @@ class Codec:
         """The limits, and the arrays' dtype strings, shapes (past the rows), ranks and item sizes, for `screen`."""
         self._skim_spec = screen.unpack_spec(self._screen_spec)[1:]
         """The same arrays, for skim.read."""
+        self._words: dict[tuple, tuple[str, str]] = {}
+        """The reason and detail of each refusal seen, by (fault function, code, which): `_worded`."""
 
     def warm_up(self) -> None:
         """Load the decoders' compiled checks now, so that the first message served does not wait for them.
@@ -278,11 +280,12 @@ class Codec:
         """
         if type(data) is not bytes:
             return _returned(self._unpack_step_batch, data)
-        rows = _peek_rows(data)
-        if rows is not None and 1 <= rows <= self.limits.max_lakes and len(data) <= self.limits.max_message_bytes:
-            layout = self._step_layout(rows)
+        lim = self.limits
+        if len(data) <= lim.max_message_bytes and data.startswith(_STEP_HEAD):  # nothing to refuse unparsed
+            rows = _peek_rows(data)
+            layout = self._step_layout(rows) if rows is not None and 1 <= rows <= lim.max_lakes else _NO_LAYOUT
         else:
-            error = _unparsed_fault(data, self.limits.max_message_bytes)  # quicker than a compiled call
+            error = _unparsed_fault(data, lim.max_message_bytes)  # quicker than a compiled call
             if error is not None:
                 return error
             layout = _NO_LAYOUT
@@ -302,7 +305,16 @@ class Codec:
             return DecodeError("worker", "a batch of another worker than its key's")
         if code == screen.DUPLICATE:
             return DecodeError("duplicate", "a sequence number taken in already")
-        return self._skim_fault(code, which)
+        return self._worded(self._skim_fault, code, which)
+
+    def _worded(self, fault, code: int, which: int) -> DecodeError:
+        """`fault(code, which)` (`_skim_fault` or `_priorities_fault`), its words kept for the next refusal alike."""
+        key = (fault, code, which)
+        words = self._words.get(key)
+        if words is None:  # a few dozen (fault, code, which) exist
+            error = fault(code, which)
+            words = self._words[key] = (error.reason, error.detail)
+        return DecodeError(*words)
 
     def _unpack_step_batch(self, data: bytes) -> StepBatch:
         """`decode_step_batch` through msgpack, the reference that `_skim_step_batch` and the in-place read follow."""
@@ -472,11 +484,12 @@ class Codec:
         """
         if type(data) is not bytes:
             return _returned(self._unpack_priorities, data)
-        rows = _peek_rows(data, _PRIORITY_HEAD, _PRIORITY_ROWS_AT)
-        if rows is not None and 1 <= rows <= self.limits.max_sample and len(data) <= self.limits.max_message_bytes:
-            layout = self._priority_layout(rows)
+        lim = self.limits
+        if len(data) <= lim.max_message_bytes and data.startswith(_PRIORITY_HEAD):
+            rows = _peek_rows(data, _PRIORITY_HEAD, _PRIORITY_ROWS_AT)
+            layout = self._priority_layout(rows) if rows is not None and 1 <= rows <= lim.max_sample else _NO_LAYOUT
         else:
-            error = _unparsed_fault(data, self.limits.max_message_bytes)
+            error = _unparsed_fault(data, lim.max_message_bytes)
             if error is not None:
                 return error
             layout = _NO_LAYOUT
@@ -489,7 +502,7 @@ class Codec:
             return _returned(self._unpack_priorities, data)
         if code == checks.TRUNCATED:
             return DecodeError("malformed", f"cut short: {len(data)} bytes, a priority update of this layout has {layout.end}")
-        return _priorities_fault(code, which)
+        return self._worded(_priorities_fault, code, which)
 
     def _skim_priorities(self, data: bytes) -> Priorities | DecodeError | None:
         """The update as `skim.read_priorities` reads it from the bytes, None where it leaves the message to msgpack, or
@@ -985,7 +998,7 @@ def _unparsed_fault(data: bytes, max_bytes: int) -> DecodeError | None:
     if len(data) > max_bytes:
         return DecodeError("oversized", f"{len(data)} bytes > {max_bytes}")
     if not data or not _MAP_TAG[data[0]]:  # not a map: refused unparsed
-        return DecodeError("malformed", f"expected a map, got first byte {data[:1].hex() or 'none'}")
+        return DecodeError("malformed", _NOT_A_MAP[data[0]] if data else "expected a map, got first byte none")
     if len(data) > 3 and data.startswith(_VERSION_KEY, 1) and _NOT_THE_VERSION[data[3]]:
         # "v" first, as we write it, and what follows cannot be the version: refused unparsed (a deep nesting
         # there would cost the whole parse)
@@ -1027,6 +1040,8 @@ def _parse(data: bytes, kind: str, keys: frozenset, max_bytes: int) -> dict:
 _UNPACK_OPTIONS = dict(raw=False, strict_map_key=True, max_str_len=64, max_array_len=8, max_map_len=16, max_ext_len=0)
 #: The key that our messages start with, packed.
 _VERSION_KEY = msgpack.packb("v")
+#: By first byte: the detail of a message refused as not a map.
+_NOT_A_MAP = tuple(f"expected a map, got first byte {b:02x}" for b in range(256))
 #: By first byte: whether a msgpack object starting with it cannot be SCHEMA_VERSION (its fixint, or an int tag).
 _NOT_THE_VERSION = tuple(b != SCHEMA_VERSION and not 0xCC <= b <= 0xD3 for b in range(256))
 #: The version entry and the kind's key, as our messages start after their map header; the kind's value follows.
