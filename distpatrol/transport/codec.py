@@ -50,11 +50,13 @@ class DecodeError(ValueError):
     """A message that must be dropped; `reason` is one of REASONS, or "worker" or "duplicate" for a StepBatch refused on
     its sender's header (`Codec.read_step_batch`)."""
 
-    def __init__(self, reason: str, detail: str):  # no base __init__: made on every refusal, so kept cheap
-        self.reason, self.detail = reason, detail
+    __slots__ = ()
+    # Made as DecodeError(reason, detail), kept in `args` by the base class: quicker than an __init__ of our own.
+    reason = property(lambda self: self.args[0], doc="Why, in a word.")
+    detail = property(lambda self: self.args[1], doc="What was wrong, for people.")
 
     def __str__(self) -> str:
-        return f"{self.reason}: {self.detail}"
+        return f"{self.args[0]}: {self.args[1]}"
 
 
 @dataclass(frozen=True)
@@ -194,8 +196,10 @@ class Codec:
         """The limits, and the arrays' dtype strings, shapes (past the rows), ranks and item sizes, for `screen`."""
         self._skim_spec = screen.unpack_spec(self._screen_spec)[1:]
         """The same arrays, for skim.read."""
-        self._words: dict[tuple, tuple[str, str]] = {}
-        """The reason and detail of each refusal seen, by (fault function, code, which): `_worded`."""
+        self._words: dict[int, tuple[str, str]] = {}
+        """The reason and detail of each StepBatch refusal by the screen's code and which (code * _WHICH + which)."""
+        self._priority_words: dict[int, tuple[str, str]] = {}
+        """The same for priority updates."""
 
     def warm_up(self) -> None:
         """Load the decoders' compiled checks now, so that the first message served does not wait for them.
@@ -295,6 +299,13 @@ class Codec:
             lakes, first, idleness, estimate, positions, active, trail, actions, rewards, terminated, valid = layout.views(data)
             state = StepState(idleness, estimate, positions, active, trail)
             return StepBatch(w, s, v, lakes, first, state, actions, rewards, terminated, valid)
+        words = self._words.get(code * _WHICH + which)
+        if words is not None:  # a refusal like one before
+            return DecodeError(*words)
+        return self._step_refusal(code, which, data, layout)
+
+    def _step_refusal(self, code: int, which: int, data: bytes, layout: _Layout | _NoLayout) -> StepBatch | DecodeError:
+        """`read_step_batch` past the screen, for a message not read in place and unlike any refused before."""
         if code == screen.SKIMMED:
             return self._skim_step_batch(data)
         if code == skim.FALLBACK:
@@ -302,19 +313,13 @@ class Codec:
         if code == checks.TRUNCATED:  # a prefix of the layout: msgpack would find it incomplete
             return DecodeError("malformed", f"cut short: {len(data)} bytes, a StepBatch of this layout has {layout.end}+")
         if code == screen.WORKER:
-            return DecodeError("worker", "a batch of another worker than its key's")
-        if code == screen.DUPLICATE:
-            return DecodeError("duplicate", "a sequence number taken in already")
-        return self._worded(self._skim_fault, code, which)
-
-    def _worded(self, fault, code: int, which: int) -> DecodeError:
-        """`fault(code, which)` (`_skim_fault` or `_priorities_fault`), its words kept for the next refusal alike."""
-        key = (fault, code, which)
-        words = self._words.get(key)
-        if words is None:  # a few dozen (fault, code, which) exist
-            error = fault(code, which)
-            words = self._words[key] = (error.reason, error.detail)
-        return DecodeError(*words)
+            error = DecodeError("worker", "a batch of another worker than its key's")
+        elif code == screen.DUPLICATE:
+            error = DecodeError("duplicate", "a sequence number taken in already")
+        else:
+            error = self._skim_fault(code, which)
+        self._words[code * _WHICH + which] = error.args  # a few dozen (code, which) exist
+        return error
 
     def _unpack_step_batch(self, data: bytes) -> StepBatch:
         """`decode_step_batch` through msgpack, the reference that `_skim_step_batch` and the in-place read follow."""
@@ -496,13 +501,18 @@ class Codec:
         code, which = screen.priorities(data, layout.screen_bytes, layout.screen_table, self._screen_spec)
         if code == screen.IN_PLACE:
             return Priorities(*layout.views(data))
+        words = self._priority_words.get(code * _WHICH + which)
+        if words is not None:
+            return DecodeError(*words)
         if code == screen.SKIMMED:
             return self._skim_priorities(data)
         if code == skim.FALLBACK:
             return _returned(self._unpack_priorities, data)
         if code == checks.TRUNCATED:
             return DecodeError("malformed", f"cut short: {len(data)} bytes, a priority update of this layout has {layout.end}")
-        return self._worded(_priorities_fault, code, which)
+        error = _priorities_fault(code, which)
+        self._priority_words[code * _WHICH + which] = error.args
+        return error
 
     def _skim_priorities(self, data: bytes) -> Priorities | DecodeError | None:
         """The update as `skim.read_priorities` reads it from the bytes, None where it leaves the message to msgpack, or
@@ -666,6 +676,8 @@ class Codec:
         return fields
 
 
+#: More than the values of the screen's `which` (-2..10) for a refusal: the key of its words is code * _WHICH + which.
+_WHICH = 16
 #: Row counts whose expected maps a Codec keeps (messages of other counts build theirs each time).
 _CACHED_ROW_COUNTS = 64
 #: Called as _ndarray(shape, dtype, buffer): a read-only view of bytes, faster than np.frombuffer + reshape.
