@@ -7,7 +7,7 @@ import hashlib
 import math
 import operator
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import msgpack
 import numpy as np
@@ -132,23 +132,46 @@ class VAEExamples:
     """(R, H, W) float32 in [0, 1]: the ground truth."""
 
 
-@dataclass
 class DropCounts:
-    """Rejected messages by reason, for receivers' stats and metrics (thread-safe)."""
+    """Rejected messages by reason, for receivers' stats and metrics (thread-safe).
 
-    counts: dict[str, int] = field(default_factory=dict)
-    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
+    Each thread counts in a tally of its own, with no lock on the way (floods of refusals come on
+    Zenoh's network threads); `counts` sums the tallies. A tally outlives its thread.
+    """
+
+    def __init__(self):
+        self._mine = threading.local()
+        self._tallies: list[dict[str, int]] = []
+        self._lock = threading.Lock()
 
     def add(self, reason: str) -> None:
         """Count one message dropped for `reason`."""
+        try:
+            tally = self._mine.tally
+        except AttributeError:  # this thread's first
+            tally = self._mine.tally = {}
+            with self._lock:
+                self._tallies.append(tally)
+        tally[reason] = tally.get(reason, 0) + 1
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Messages dropped by reason, all threads' (a new dict)."""
         with self._lock:
-            self.counts[reason] = self.counts.get(reason, 0) + 1
+            tallies = [dict(tally) for tally in self._tallies]  # each copied whole: the GIL holds for a dict's copy
+        out: dict[str, int] = {}
+        for tally in tallies:
+            for reason, count in tally.items():
+                out[reason] = out.get(reason, 0) + count
+        return out
 
     @property
     def total(self) -> int:
         """Messages dropped, all reasons."""
-        with self._lock:
-            return sum(self.counts.values())
+        return sum(self.counts.values())
+
+    def __repr__(self) -> str:
+        return f"DropCounts({self.counts})"
 
 
 class Codec:

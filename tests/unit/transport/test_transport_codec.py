@@ -8,6 +8,7 @@ import hashlib
 import json
 import subprocess
 import sys
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import msgpack
@@ -328,6 +329,22 @@ def test_drop_counts():
     for r in ("malformed", "malformed", "oversized"):
         drops.add(r)
     assert drops.counts == {"malformed": 2, "oversized": 1} and drops.total == 3
+
+
+def test_drop_counts_of_threads_at_once_are_all_kept():
+    drops = DropCounts()
+
+    def count(reason):
+        for _ in range(20_000):
+            drops.add(reason)
+
+    threads = [threading.Thread(target=count, args=(reason,)) for reason in ("a", "b", "a", "b")]
+    for thread in threads:
+        thread.start()
+    seen = [drops.total for _ in range(50)]  # read while they count
+    for thread in threads:
+        thread.join()
+    assert drops.counts == {"a": 40_000, "b": 40_000} and seen == sorted(seen)  # and the threads are gone
 
 
 # ---------------------------------------------------------------------------------------------- fuzzing
