@@ -183,27 +183,41 @@ def _off_map(data, span, height, width, none_allowed):  # pragma: no cover - com
     """Whether a (row, col) little-endian int16 pair in data[span] lies off the map, (-1, -1) aside when
     `none_allowed`.
 
-    Read as uint16 (a negative int16 is >= 32768, so off any map) and without an early exit, so that the
-    loop is vectorized: about 3x faster than pair by pair. Native order is little-endian wherever Numba runs.
+    Each pair is read as one uint32 (row in the low half: native order is little-endian wherever Numba
+    runs), each half as unsigned (a negative int16 is >= 32768, so off any map), with no early exit,
+    so that the loop is vectorized.
     """
-    cells = data[span[0] : span[0] + (span[1] - span[0]) // 4 * 4].view(np.uint16)
-    h, w, strict = np.uint16(height), np.uint16(width), not none_allowed
+    pairs = data[span[0] : span[0] + (span[1] - span[0]) // 4 * 4].view(np.uint32)
+    h, w, strict = np.uint32(height), np.uint32(width), not none_allowed
     off = False
-    for i in range(0, len(cells), 2):
-        row, col = cells[i], cells[i + 1]
-        off |= ((row >= h) | (col >= w)) & (strict | ((row & col) != np.uint16(0xFFFF)))
+    for i in range(len(pairs)):
+        pair = pairs[i]
+        off |= (((pair & np.uint32(0xFFFF)) >= h) | ((pair >> np.uint32(16)) >= w)) & (
+            strict | (pair != np.uint32(0xFFFFFFFF))
+        )
     return off
+
+
+#: Up to this many values, _distinct_below_at compares them pairwise (no table of `high` flags to clear).
+_PAIRWISE = 64
 
 
 @numba.njit(cache=True, nogil=True)
 def _distinct_below_at(data, span, high):  # pragma: no cover - compiled
     """distinct_below over the little-endian int64s in data[span]."""
+    values = data[span[0] : span[0] + (span[1] - span[0]) // 8 * 8].view(np.uint64)
+    top = np.uint64(high)  # a negative int64 is a uint64 >= 2**63
+    if len(values) <= _PAIRWISE:
+        for i in range(len(values)):
+            if values[i] >= top:
+                return False
+            for j in range(i):
+                if values[j] == values[i]:
+                    return False
+        return True
     seen = np.zeros(high, np.bool_)
-    for i in range(span[0], span[1], 8):
-        value = np.uint64(0)
-        for b in range(7, -1, -1):
-            value = (value << np.uint64(8)) | np.uint64(data[i + b])
-        if value >= np.uint64(high) or seen[value]:  # a negative int64 is a uint64 >= 2**63
+    for value in values:
+        if value >= top or seen[value]:
             return False
         seen[value] = True
     return True

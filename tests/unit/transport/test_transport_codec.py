@@ -15,7 +15,7 @@ import msgpack
 import numba
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from distpatrol.transport import checks, screen, skim
@@ -452,6 +452,21 @@ def test_cells_are_checked_as_the_reference_rules_say(seed, spread, position, en
         with pytest.raises(DecodeError, match="positions" if not positions_ok else "trail") as info:
             CODEC.decode_step_batch(data)
         assert info.value.reason == "value"
+
+
+@settings(max_examples=200, deadline=None)
+@given(values=st.lists(st.integers(-(2**63), 2**63 - 1) | st.integers(0, 300), max_size=200), high=st.integers(1, 300),
+       offset=st.integers(0, 7))
+@example(values=list(range(100)), high=100, offset=3)  # past _PAIRWISE: distinct, all below
+@example(values=list(range(99)) + [5], high=300, offset=1)  # past it: one twice
+@example(values=list(range(99)) + [-1], high=300, offset=0)  # past it: one negative
+def test_lakes_are_checked_in_the_bytes_as_distinct_below_says(values, high, offset):
+    """Both ways of the check in the bytes (pairwise up to checks._PAIRWISE values, a table of flags past it), at any
+    alignment, against the check of the decoded array."""
+    array = np.array(values, dtype=np.int64)
+    data = np.frombuffer(bytes(offset) + array.astype("<i8").tobytes(), np.uint8)
+    span = np.array([offset, offset + 8 * len(values)], dtype=np.int64)
+    assert checks._distinct_below_at(data, span, high) == checks.distinct_below(array, high)
 
 
 def test_values_at_the_edges_of_their_ranges():
