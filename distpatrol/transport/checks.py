@@ -40,7 +40,7 @@ def _canonical_step_fault(message, constants, pieces, spans, height, width, max_
     """
     data, constants, spans = _unowned(message), _unowned(constants), _unowned(spans)
     pieces = _unowned(pieces)
-    if _touch(data, pieces, spans) == -1:  # never: a sum of bytes (the test keeps the loads)
+    if _touch(data, pieces, spans) == -1:  # never (a sum of bytes): the test keeps the compiler from dropping the loads
         return NOT_CANONICAL
     fault = _consts_fault(data, constants[0], constants[1], pieces)
     if fault != OK:
@@ -105,6 +105,8 @@ def _touch(data, pieces, spans):  # pragma: no cover - compiled
     """Load one byte of every cache line that the checks will read, with no branch between the loads, so that the
     memory fetches them all at once rather than one miss after another; returns their sum, for the caller to test."""
     n, acc = len(data), 0
+    if n == 0:
+        return 0
     for p in range(pieces.shape[0]):
         acc += data[max(min(pieces[p, 0], n - 1), 0)]
     for s in range(spans.shape[0]):

@@ -749,9 +749,9 @@ class _Layout:
     StepBatch's state in a nested map), each as `{"s": shape, "d": dtype, "b": data}`, then (a
     StepBatch's) worker, seq and version. Every array's data thus starts at an offset fixed by the
     row count, and so does each constant piece between them (keys, dtypes, shapes, bin headers).
-    A layout's `read` compares those pieces and views the arrays in place, with no msgpack pass over
-    the data; the bytes are what msgpack would write for the same map (tests pin that), so the
-    generic decoder accepts them too.
+    The compiled screen (`screen`, given `screen_bytes` and `screen_table`) compares those pieces,
+    and `views` gives the arrays in place, with no msgpack pass over the data; the bytes are what
+    msgpack would write for the same map (tests pin that), so the generic decoder accepts them too.
     """
 
     __slots__ = ("fields", "consts", "end", "screen_bytes", "screen_table", "record", "arrays", "multibyte")
