@@ -26,11 +26,11 @@ SPAN_LAKES, SPAN_FIRST, SPAN_POSITIONS, SPAN_ACTIVE, SPAN_TRAIL, SPAN_ACTIONS, S
 
 
 @numba.njit(cache=True, nogil=True)
-def _canonical_step_fault(message, constants, pieces, spans, height, width, max_lakes):  # pragma: no cover - compiled
+def _canonical_step_fault(message, template, loose, pieces, spans, height, width, max_lakes):  # pragma: no cover
     """Check a StepBatch message in one canonical layout straight from its bytes; a code as the msgpack path meets it.
 
-    `constants` rows are the layout's constant bytes and a mask of those that may differ (a dtype
-    string's); `pieces` rows are (offset in the message, start, stop in `constants`) of each piece;
+    `template` holds the layout's constant bytes and `loose` marks those that may differ (a dtype
+    string's); `pieces` rows are (offset in the message, start, stop in `template`) of each piece;
     `spans` rows (start, stop) of the arrays' bytes (SPAN_* order, little-endian). Returns
     NOT_CANONICAL where a constant byte differs, TRUNCATED for a prefix of the constants shorter than
     the layout (never reading past `data`), LOOSE where only masked bytes differ (and are ASCII), else
@@ -38,11 +38,11 @@ def _canonical_step_fault(message, constants, pieces, spans, height, width, max_
     actions before first's bools; the rewards before terminated's and valid's. The helpers get
     unowned views (`_unowned`) of the message and the constants.
     """
-    data, constants, spans = _unowned(message), _unowned(constants), _unowned(spans)
-    pieces = _unowned(pieces)
+    data, template, loose = _unowned(message), _unowned(template), _unowned(loose)
+    pieces, spans = _unowned(pieces), _unowned(spans)
     if _touch(data, pieces, spans) == -1:  # never (a sum of bytes): the test keeps the compiler from dropping the loads
         return NOT_CANONICAL
-    fault = _consts_fault(data, constants[0], constants[1], pieces)
+    fault = _consts_fault(data, template, loose, pieces)
     if fault != OK:
         return fault
     if spans[SPAN_VALID, 1] > len(data):
@@ -66,11 +66,11 @@ def _canonical_step_fault(message, constants, pieces, spans, height, width, max_
 
 
 @numba.njit(cache=True, nogil=True)
-def _canonical_priorities_fault(message, constants, pieces, spans):  # pragma: no cover - compiled
+def _canonical_priorities_fault(message, template, loose, pieces, spans):  # pragma: no cover - compiled
     """_canonical_step_fault for a priority update (spans: index, generation, priorities): NOT_CANONICAL, TRUNCATED,
     LOOSE, else the msgpack path's first fault: INDEX (one below 0), NON_FINITE or NEGATIVE priorities, GENERATION."""
-    data, spans, constants = _unowned(message), _unowned(spans), _unowned(constants)
-    fault = _consts_fault(data, constants[0], constants[1], _unowned(pieces))
+    data, spans = _unowned(message), _unowned(spans)
+    fault = _consts_fault(data, _unowned(template), _unowned(loose), _unowned(pieces))
     if fault != OK:
         return fault
     if spans[2, 1] > len(data):

@@ -219,6 +219,7 @@ class Codec:
         """The limits, and the arrays' dtype strings, shapes (past the rows), ranks and item sizes, for `screen`."""
         self._skim_spec = screen.unpack_spec(self._screen_spec)[1:]
         """The same arrays, for skim.read."""
+        self._no_layout = _NoLayout(self._screen_spec)
         self._words: dict[int, tuple[str, str]] = {}
         """The reason and detail of each StepBatch refusal by the screen's code and which (code * _WHICH + which)."""
         self._priority_words: dict[int, tuple[str, str]] = {}
@@ -310,14 +311,13 @@ class Codec:
         lim = self.limits
         if len(data) <= lim.max_message_bytes and data.startswith(_STEP_HEAD):  # nothing to refuse unparsed
             rows = _peek_rows(data)
-            layout = self._step_layout(rows) if rows is not None and 1 <= rows <= lim.max_lakes else _NO_LAYOUT
+            layout = self._step_layout(rows) if rows is not None and 1 <= rows <= lim.max_lakes else self._no_layout
         else:
             error = _unparsed_fault(data, lim.max_message_bytes)  # quicker than a compiled call
             if error is not None:
                 return error
-            layout = _NO_LAYOUT
-        code, which, w, s, v = screen.step_batch(data, worker, next_seq, layout.screen_bytes, layout.screen_table,
-                                                 self._screen_spec)
+            layout = self._no_layout
+        code, which, w, s, v = screen.step_batch(data, worker, next_seq, layout.screen_table)
         if code == screen.IN_PLACE:
             lakes, first, idleness, estimate, positions, active, trail, actions, rewards, terminated, valid = layout.views(data)
             state = StepState(idleness, estimate, positions, active, trail)
@@ -515,13 +515,13 @@ class Codec:
         lim = self.limits
         if len(data) <= lim.max_message_bytes and data.startswith(_PRIORITY_HEAD):
             rows = _peek_rows(data, _PRIORITY_HEAD, _PRIORITY_ROWS_AT)
-            layout = self._priority_layout(rows) if rows is not None and 1 <= rows <= lim.max_sample else _NO_LAYOUT
+            layout = self._priority_layout(rows) if rows is not None and 1 <= rows <= lim.max_sample else self._no_layout
         else:
             error = _unparsed_fault(data, lim.max_message_bytes)
             if error is not None:
                 return error
-            layout = _NO_LAYOUT
-        code, which = screen.priorities(data, layout.screen_bytes, layout.screen_table, self._screen_spec)
+            layout = self._no_layout
+        code, which = screen.priorities(data, layout.screen_table)
         if code == screen.IN_PLACE:
             return Priorities(*layout.views(data))
         words = self._priority_words.get(code * _WHICH + which)
@@ -673,8 +673,8 @@ class Codec:
         layout = self._layouts.get(rows)
         if layout is None:
             fields = self._rows_of(rows)
-            layout = _StepLayout(fields.lakes, fields.first, *fields.states["state"], fields.actions, fields.rewards,
-                                 fields.terminated, fields.valid)
+            layout = _StepLayout(self._screen_spec, fields.lakes, fields.first, *fields.states["state"], fields.actions,
+                                 fields.rewards, fields.terminated, fields.valid)
             if len(self._layouts) < _CACHED_ROW_COUNTS:
                 self._layouts[rows] = layout
         return layout
@@ -684,7 +684,7 @@ class Codec:
         layout = self._priority_layouts.get(rows)
         if layout is None:
             fields = self._rows_of(rows)
-            layout = _PriorityLayout(fields.index, fields.generation, fields.priorities)
+            layout = _PriorityLayout(self._screen_spec, fields.index, fields.generation, fields.priorities)
             if len(self._priority_layouts) < _CACHED_ROW_COUNTS:
                 self._priority_layouts[rows] = layout
         return layout
@@ -749,14 +749,15 @@ class _Layout:
     StepBatch's state in a nested map), each as `{"s": shape, "d": dtype, "b": data}`, then (a
     StepBatch's) worker, seq and version. Every array's data thus starts at an offset fixed by the
     row count, and so does each constant piece between them (keys, dtypes, shapes, bin headers).
-    The compiled screen (`screen`, given `screen_bytes` and `screen_table`) compares those pieces,
+    The compiled screen (`screen`, given `screen_table`) compares those pieces,
     and `views` gives the arrays in place, with no msgpack pass over the data; the bytes are what
     msgpack would write for the same map (tests pin that), so the generic decoder accepts them too.
     """
 
-    __slots__ = ("fields", "consts", "end", "screen_bytes", "screen_table", "record", "arrays", "multibyte")
+    __slots__ = ("fields", "consts", "end", "screen_table", "record", "arrays", "multibyte")
 
-    def __init__(self, head: bytes, fields: tuple[_Field, ...], span_names: tuple[str, ...], walk, tail: bytes = b""):
+    def __init__(self, head: bytes, fields: tuple[_Field, ...], span_names: tuple[str, ...], walk, codec_spec: np.ndarray,
+                 tail: bytes = b""):
         self.fields = fields
         self.consts: list[tuple[bytes, int]] = []
         """(piece, offset) of the constant bytes before each array's data."""
@@ -781,17 +782,16 @@ class _Layout:
         for start, spec in zip(loose, fields):
             assert bytes(template[start : start + len(spec.dtype_str)]) == spec.dtype_str.encode()
             mask[start : start + len(spec.dtype_str)] = 1
-        self.screen_bytes = np.stack([template, mask])
-        """The constant bytes, and a mask of those that may differ in a message of this structure (dtype strings)."""
         starts = np.cumsum([0] + [len(const) for const, _ in self.consts])
         pieces = [(at, start, stop) for (_, at), start, stop in zip(self.consts, starts, starts[1:])]
         span = {f.name: (hole, hole + f.nbytes) for f, hole in zip(fields, holes)}
         message = b"".join(const + bytes(f.nbytes) for (const, _), f in zip(self.consts, fields)) + tail
         code, _, walked = walk(np.frombuffer(message, dtype=_U8), len(message))
         assert code == checks.OK, code
-        self.screen_table = screen.pack_layout(self.end, np.array(pieces), np.array([span[name] for name in span_names]),
-                                               walked)
-        """The pieces' offsets, the checked arrays' spans and skim's walk of a message in this layout, for `screen`."""
+        spans = np.array([span[name] for name in span_names])
+        self.screen_table = screen.pack_layout(codec_spec, self.end, np.array(pieces), spans, template, mask, walked)
+        """For `screen`: the codec's `spec`, the pieces' offsets, the checked arrays' spans, the constant bytes and a
+        mask of those that may differ in a message of this structure (dtype strings), and skim's walk of one."""
         names = [f"f{i}" for i in range(len(fields))]
         self.record = np.dtype({
             "names": names, "formats": [(f.dtype, f.shape) for f in fields], "offsets": holes, "itemsize": at,
@@ -826,8 +826,8 @@ class _StepLayout(_Layout):
 
     __slots__ = ()
 
-    def __init__(self, *fields: _Field):
-        super().__init__(_STEP_HEAD, fields, _SPANS, skim.walk, _pack_ints(0, 0, 0))
+    def __init__(self, spec: np.ndarray, *fields: _Field):
+        super().__init__(_STEP_HEAD, fields, _SPANS, skim.walk, spec, _pack_ints(0, 0, 0))
 
 
 class _PriorityLayout(_Layout):
@@ -835,20 +835,19 @@ class _PriorityLayout(_Layout):
 
     __slots__ = ()
 
-    def __init__(self, *fields: _Field):
-        super().__init__(_PRIORITY_HEAD, fields, tuple(f.name for f in fields), skim.walk_priorities)
+    def __init__(self, spec: np.ndarray, *fields: _Field):
+        super().__init__(_PRIORITY_HEAD, fields, tuple(f.name for f in fields), skim.walk_priorities, spec)
 
 
 class _NoLayout:
     """What the screen gets in place of a layout for a message that does not start as a canonical one (end -1)."""
 
-    __slots__ = ()
-    screen_bytes = np.zeros((2, 0), dtype=_U8)
-    screen_table = screen.pack_layout(-1, np.zeros((0, 3)), np.zeros((0, 2)), np.zeros(0, np.int64))
+    __slots__ = ("screen_table",)
     end = -1
 
-
-_NO_LAYOUT = _NoLayout()
+    def __init__(self, spec: np.ndarray):
+        empty = np.zeros(0, dtype=np.int64)
+        self.screen_table = screen.pack_layout(spec, -1, empty, empty, empty, empty, empty)
 
 
 #: A StepBatch message's first bytes: a map of 12 entries, the schema version and the kind.

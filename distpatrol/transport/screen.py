@@ -5,8 +5,8 @@ call what took several: the sender's header, the canonical layout's constants an
 and the skim of a message in any other layout (`skim`). A message with our layout's structure whose
 dtype strings differ is judged from the layout's walk, without a walk of its own. They return codes;
 the codec turns them into its batches and reasons, and refuses what it can on the first bytes before
-calling them. Each takes few arguments (each costs the call): a layout's two arrays (`layout_table`)
-and the codec's one (`spec`).
+calling them. Each takes few arguments (each costs the call): the message and one table of its
+layout (`pack_layout`), which holds the codec's limits and arrays' specs too.
 """
 
 from __future__ import annotations
@@ -31,6 +31,8 @@ _INT_KEYS = np.frombuffer(b"\xa6worker\xa3seq\xa7version", dtype=np.uint8)
 _INT_KEY_ENDS = np.array([7, 11, 19], dtype=np.int64)
 _INT64_MAX = np.uint64(2**63 - 1)
 _N_FIELDS, _DIMS = len(skim.FIELDS), 4
+#: The length of a codec's `spec`.
+_SPEC = _N_LIMITS + (3 + _DIMS + 2) * _N_FIELDS
 
 
 def pack_spec(limits: tuple[int, ...], dtypes: np.ndarray, shapes: np.ndarray, ndims: np.ndarray,
@@ -51,37 +53,45 @@ def unpack_spec(spec):  # pragma: no cover - compiled
     return spec[:_N_LIMITS], dtypes, shapes, spec[at : at + n], spec[at + n : at + 2 * n]
 
 
-def pack_layout(end: int, pieces: np.ndarray, spans: np.ndarray, walked: np.ndarray) -> np.ndarray:
-    """A layout's table: where its arrays end (-1: no layout), its constant pieces and its arrays' spans (as
-    checks._canonical_step_fault takes them), and what skim's walk finds in a message of it."""
-    head = np.array([end, len(pieces), len(spans)], dtype=np.int64)
-    return np.concatenate([head, np.asarray(pieces, np.int64).ravel(), np.asarray(spans, np.int64).ravel(), walked])
+def pack_layout(spec: np.ndarray, end: int, pieces: np.ndarray, spans: np.ndarray, template: np.ndarray,
+                mask: np.ndarray, walked: np.ndarray) -> np.ndarray:
+    """A layout's table, all that `step_batch` or `priorities` takes besides the message, in one int64 array (each
+    array argument costs the call): the codec's `spec`, where the layout's arrays end (-1: no layout), its constant
+    pieces and its arrays' spans (as checks._canonical_step_fault takes them), its constant bytes and the mask of
+    those that may differ (dtype strings), and what skim's walk finds in a message of it."""
+    head = np.array([end, len(pieces), len(spans), len(template)], dtype=np.int64)
+    parts = (spec, head, pieces, spans, template, mask, walked)
+    return np.concatenate([np.asarray(part, dtype=np.int64).ravel() for part in parts])
 
 
 @numba.njit(cache=True, nogil=True)
 def _unpack_layout(table):  # pragma: no cover - compiled
-    """(end, pieces, spans, walked): the views of `pack_layout`'s parts."""
-    pieces_at, spans_at = 3, 3 + 3 * table[1]
-    walked_at = spans_at + 2 * table[2]
-    pieces = table[pieces_at:spans_at].reshape((table[1], 3))
-    return table[0], pieces, table[spans_at:walked_at].reshape((table[2], 2)), table[walked_at:]
+    """(spec, end, pieces, spans, template, mask, walked): the views of `pack_layout`'s parts."""
+    at = _SPEC
+    end, n_pieces, n_spans, n_bytes = table[at], table[at + 1], table[at + 2], table[at + 3]
+    at += 4
+    pieces = table[at : at + 3 * n_pieces].reshape((n_pieces, 3))
+    at += 3 * n_pieces
+    spans = table[at : at + 2 * n_spans].reshape((n_spans, 2))
+    at += 2 * n_spans
+    template, mask = table[at : at + n_bytes], table[at + n_bytes : at + 2 * n_bytes]
+    return table[:_SPEC], end, pieces, spans, template, mask, table[at + 2 * n_bytes :]
 
 
 @numba.njit(cache=True, nogil=True)
-def step_batch(message, worker, next_seq, layout_bytes, layout_table, spec):  # pragma: no cover - compiled
+def step_batch(message, worker, next_seq, layout):  # pragma: no cover - compiled
     """(code, which, worker, seq, version) of a received StepBatch within the size limit, judged in the order of the
     msgpack path.
 
-    `layout_bytes` and `layout_table` are the canonical layout of the message's row count (a table
-    whose end is -1 where the message does not start as one): its constants as
-    checks._canonical_step_fault takes them, and `pack_layout`'s table. With `worker` not
-    ANY_WORKER, a message whose header reads another worker's id (WORKER) or a sequence number in
-    (0, next_seq) (DUPLICATE) is refused on it, before its arrays are looked at. Codes: IN_PLACE (with
-    the ints), a value fault of the canonical check (checks codes, with the ints), TRUNCATED (a prefix
-    of the layout), SKIMMED, else skim.read's (code, which).
+    `layout` is the table (`pack_layout`) of the canonical layout of the message's row count, or one
+    whose end is -1 where the message does not start as one. With `worker` not ANY_WORKER, a message
+    whose header reads another worker's id (WORKER) or a sequence number in (0, next_seq)
+    (DUPLICATE) is refused on it, before its arrays are looked at. Codes: IN_PLACE (with the ints), a
+    value fault of the canonical check (checks codes, with the ints), TRUNCATED (a prefix of the
+    layout), SKIMMED, else skim.read's (code, which).
     """
     data = np.frombuffer(message, np.uint8)
-    end, pieces, spans, walked = _unpack_layout(layout_table)
+    spec, end, pieces, spans, template, mask, walked = _unpack_layout(layout)
     limits, dtypes, shapes, ndims, itemsizes = unpack_spec(spec)
     height, width, max_lakes = limits[HEIGHT], limits[WIDTH], limits[MAX_LAKES]
     if end >= 0:
@@ -91,7 +101,7 @@ def step_batch(message, worker, next_seq, layout_bytes, layout_table, spec):  # 
                 return WORKER, -1, w, s, v
             if 0 < s < next_seq:
                 return DUPLICATE, -1, w, s, v
-        fault = checks._canonical_step_fault(data, layout_bytes, pieces, spans, height, width, max_lakes)
+        fault = checks._canonical_step_fault(data, template, mask, pieces, spans, height, width, max_lakes)
         if fault == checks.TRUNCATED:
             return fault, -1, 0, 0, 0
         if ok and fault == checks.LOOSE:  # the layout's structure: its walk, with this message's ints
@@ -108,14 +118,14 @@ def step_batch(message, worker, next_seq, layout_bytes, layout_table, spec):  # 
 
 
 @numba.njit(cache=True, nogil=True)
-def priorities(message, layout_bytes, layout_table, spec):  # pragma: no cover - compiled
+def priorities(message, layout):  # pragma: no cover - compiled
     """(code, which) of a received priority update within the size limit: `step_batch`'s order and codes without a
     sender or ints (the value faults those of checks._canonical_priorities_fault)."""
     data = np.frombuffer(message, np.uint8)
-    end, pieces, spans, walked = _unpack_layout(layout_table)
+    spec, end, pieces, spans, template, mask, walked = _unpack_layout(layout)
     limits = spec[:_N_LIMITS]
     if end >= 0:
-        fault = checks._canonical_priorities_fault(data, layout_bytes, pieces, spans)
+        fault = checks._canonical_priorities_fault(data, template, mask, pieces, spans)
         if fault == checks.TRUNCATED:
             return fault, -1
         if len(data) == end and fault == checks.LOOSE:  # the layout's structure: its walk

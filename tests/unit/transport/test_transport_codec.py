@@ -663,10 +663,9 @@ def screened(data: bytes, kind: str = "step_batch") -> int:
     """The compiled screen's code for `data`, a message that starts as a canonical one of its kind."""
     if kind == "step_batch":
         layout = CODEC._step_layout(codec_module._peek_rows(data))
-        args = (screen.ANY_WORKER, 0, layout.screen_bytes, layout.screen_table, CODEC._screen_spec)
-        return screen.step_batch(data, *args)[0]
+        return screen.step_batch(data, screen.ANY_WORKER, 0, layout.screen_table)[0]
     layout = CODEC._priority_layout(codec_module._peek_rows(data, codec_module._PRIORITY_HEAD, codec_module._PRIORITY_ROWS_AT))
-    return screen.priorities(data, layout.screen_bytes, layout.screen_table, CODEC._screen_spec)[0]
+    return screen.priorities(data, layout.screen_table)[0]
 
 
 def _same_as_msgpack(data: bytes, kind: str = "step_batch") -> None:
@@ -781,19 +780,20 @@ def test_value_faults_are_refused_in_place_as_the_msgpack_path_refuses_them():
 
 def _dtype_at(layout, field: int) -> int:
     """Where the dtype string of array `field` (layout order) sits in a message of `layout`."""
-    start = np.flatnonzero(layout.screen_bytes[1])[3 * field]
+    mask = screen._unpack_layout(layout.screen_table)[5]
+    start = np.flatnonzero(mask)[3 * field]
     piece, offset = layout.consts[field]
     return offset + int(start) - sum(len(p) for p, _ in layout.consts[:field])
 
 
 def _loose(data: bytes, layout, kind: str = "step_batch") -> bool:
     """Whether the canonical check finds `data` of `layout`'s structure with other dtype strings (checks.LOOSE)."""
-    _, pieces, spans, _ = screen._unpack_layout(layout.screen_table)
+    _, _, pieces, spans, template, mask, _ = screen._unpack_layout(layout.screen_table)
     view = np.frombuffer(data, np.uint8)
     if kind == "step_batch":
-        code = checks._canonical_step_fault(view, layout.screen_bytes, pieces, spans, H, W, LIMITS.max_lakes)
+        code = checks._canonical_step_fault(view, template, mask, pieces, spans, H, W, LIMITS.max_lakes)
     else:
-        code = checks._canonical_priorities_fault(view, layout.screen_bytes, pieces, spans)
+        code = checks._canonical_priorities_fault(view, template, mask, pieces, spans)
     return code == checks.LOOSE
 
 
