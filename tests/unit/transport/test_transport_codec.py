@@ -709,7 +709,9 @@ def test_in_place_views_are_aligned_and_read_only():
 @pytest.mark.parametrize("worker, seq, version", [(0, 0, 0), (127, 128, 2**16), (2**32, 2**40, 2**63 - 1)])
 def test_ints_of_every_width_round_trip(worker, seq, version):
     batch = dataclasses.replace(random_batch(), worker=worker, seq=seq, version=version)
-    assert_same(batch, CODEC.decode_step_batch(CODEC.encode_step_batch(batch)))
+    data = CODEC.encode_step_batch(batch)
+    assert screened(data) == screen.IN_PLACE  # the screen read the ints itself
+    assert_same(batch, CODEC.decode_step_batch(data))
 
 
 @pytest.mark.parametrize("field, value", [("worker", 2**63), ("seq", -1), ("version", 2**64 - 1)])
