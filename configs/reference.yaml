@@ -7,7 +7,8 @@
 # - coverage by a Euclidean disc of radius 2 (13 cells) instead of graph distance;
 # - consensus only keeps landing cells distinct (d_safe = 1);
 # - the VAE-UNet's estimate is one prior draw, not the mean of several, and keeps the network's value at
-#   measured cells.
+#   measured cells;
+# - the VAE-UNet is trained at a constant learning rate (the project decays it along a cosine).
 # Defects of that code are not reproduced: moves never end on fractional positions or on land,
 # diagonal moves are checked at their real landing cell, the agent is visible in its own first
 # observation, and finished agents are not re-sampled.
@@ -23,5 +24,7 @@ env:
   d_safe: 1.0
   vae_samples: 1
   vae_keep_measured: false
+vae:
+  lr_schedule: constant
 run:
   name: reference

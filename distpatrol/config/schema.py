@@ -374,6 +374,8 @@ class VAEConfig:
     """Training batch (paper: 64)."""
     lr: float | None = param(None, gt=0.0)
     """Adam learning rate; null = Table 3's for the benchmark (algae bloom 2.8e-3, WQP 1.4e-3)."""
+    lr_schedule: str = param("cosine", choices=("cosine", "constant"))
+    """vae train and tune: cosine (lr decays to 0 along a cosine over the run's epochs, batch by batch) or constant (the authors')."""
     recon_weight: float | None = param(None, ge=0.0)
     """beta0 of Eq. 12; null = Table 3's for the benchmark."""
     kl_weight: float | None = param(None, ge=0.0)

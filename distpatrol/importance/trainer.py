@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -75,6 +76,8 @@ class VAETrainer:
         device: torch.device,
         samples: int = 1,
         keep_measured: bool = False,
+        schedule: str = "constant",
+        epochs: int = 1,
     ):
         if len(val) == 0:
             raise DatasetError("the dataset has no validation ground truths; make one with --val >= 1")
@@ -87,22 +90,30 @@ class VAETrainer:
         self.device = device
         self.samples, self.keep_measured = samples, keep_measured
         """The estimate that `validate` and `predict` score: the workers' (`VAEUNet.estimate`)."""
+        self.schedule, self.epochs = schedule, epochs
+        """The learning rate's schedule over `epochs` epochs (`lr_factor`)."""
         self._mask = self.update.mask
 
     def train_epoch(self, epoch: int, on_batch: Callable[[int, float], None] | None = None) -> dict[str, float]:
-        """One pass over the training split; the sample-weighted mean of each loss term, samples and seconds.
+        """One pass over the training split; the sample-weighted mean of each loss term, its first learning rate,
+        samples and seconds.
 
+        Each batch is made at the schedule's learning rate for where it falls in the run (`lr_factor`).
         `on_batch(samples so far, batch loss)` is called after every update.
         """
         t0 = time.perf_counter()
         self.model.train()
         order = np.random.default_rng([self.seed, epoch]).permutation(len(self.train))
         torch.manual_seed(int(np.random.SeedSequence([self.seed, epoch]).generate_state(1)[0]))
-        sums, seen = np.zeros(4), 0
+        sums, seen, first_lr = np.zeros(4), 0, None
         for start in range(0, len(order), self.batch_size):
             index = order[start : start + self.batch_size]
             if len(index) < 2:
                 continue
+            lr = self.hyper.lr * lr_factor(self.schedule, (epoch - 1 + start / len(order)) / self.epochs)
+            for group in self.optimizer.param_groups:
+                group["lr"] = lr
+            first_lr = lr if first_lr is None else first_lr
             obs, truth = (torch.from_numpy(a).to(self.device) for a in self.train.batch(index))
             terms = self.update.step(obs, truth)
             sums += len(index) * np.array([t.item() for t in terms])
@@ -110,8 +121,8 @@ class VAETrainer:
             if on_batch is not None:
                 on_batch(seen, float(terms.total.item()))
         means = sums / max(seen, 1)
-        return {"loss": means[0], "recon": means[1], "kl": means[2], "perceptual": means[3], "samples": seen,
-                "seconds": time.perf_counter() - t0}
+        return {"loss": means[0], "recon": means[1], "kl": means[2], "perceptual": means[3], "lr": first_lr,
+                "samples": seen, "seconds": time.perf_counter() - t0}
 
     def predict(self, obs: np.ndarray, generator_seed: int | None = None) -> np.ndarray:
         """The estimate (n, H, W) of observations (n, 2, H, W) that `validate` scores, in eval mode, masked to water."""
@@ -149,6 +160,21 @@ def validation_estimate(env: EnvConfig, train: DatasetSplit) -> dict[str, Any]:
     data = DatasetSpec.from_settings(train.manifest["settings"]).env
     options = estimator_options(dataclasses.replace(env, dynamic=data.dynamic, measurement_noise=data.measurement_noise))
     return {"samples": options["vae_samples"], "keep_measured": options["vae_keep_measured"]}
+
+
+def lr_factor(schedule: str, progress: float) -> float:
+    """The learning rate's multiple at `progress` (the fraction of the run's batches made, in [0, 1]):
+    1 for "constant", (1 + cos(pi * progress)) / 2 for "cosine" (1 at the start, 0 at the end).
+
+    Examples:
+        >>> lr_factor("cosine", 0.0), lr_factor("cosine", 0.5), round(lr_factor("cosine", 1.0), 12), lr_factor("constant", 0.7)
+        (1.0, 0.5, 0.0, 1.0)
+    """
+    if schedule == "constant":
+        return 1.0
+    if schedule == "cosine":
+        return 0.5 * (1.0 + math.cos(math.pi * min(max(progress, 0.0), 1.0)))
+    raise ValueError(f"unknown learning-rate schedule {schedule!r}; use 'cosine' or 'constant'")
 
 
 def _given(value: float | None, default: float) -> float:

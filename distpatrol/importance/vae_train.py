@@ -60,7 +60,8 @@ def train_vae(
     map_shape, epoch, val_mse, perceptual, width and the hyper-parameters), last.safetensors with
     the optimizer state (optimizer.safetensors + optimizer.json) and state.json (history, best epoch),
     metrics.csv, loss_curves.png and examples.png. If `out` already holds a run of the same data and
-    settings it continues after its last finished epoch (so `epochs` counts from the run's start).
+    settings it continues after its last finished epoch (so `epochs` counts from the run's start); a
+    cosine run's rates depend on its epochs, so it is continued only to the same number (a constant one to any).
 
     Raises:
         TrainingError: `out` holds a run of other data or settings, or `init` does not fit them.
@@ -76,9 +77,11 @@ def train_vae(
     torch.manual_seed(vae.seed)
     estimate = validation_estimate(cfg.env, train)
     trainer = VAETrainer(model=VAEUNet(width=vae.width), hyper=hyper, perceptual=vae.perceptual, train=train, val=val,
-                         batch_size=vae.batch_size, seed=vae.seed, device=pick_device(device), **estimate)
+                         batch_size=vae.batch_size, seed=vae.seed, device=pick_device(device), **estimate,
+                         schedule=vae.lr_schedule, epochs=epochs)
     settings = {"dataset": _digest(train.manifest["settings"]), "width": vae.width, "hyper": dataclasses.asdict(hyper),
-                "batch_size": vae.batch_size, "perceptual": vae.perceptual, "seed": vae.seed, "estimate": estimate}
+                "batch_size": vae.batch_size, "perceptual": vae.perceptual, "seed": vae.seed, "estimate": estimate,
+                **_schedule_settings(vae.lr_schedule, epochs)}
     if init is not None:
         settings["init"] = _start_from(Path(init), trainer, train.manifest["map"]["shape"])
     state = _resume(out, settings, trainer)
@@ -102,7 +105,7 @@ def train_vae(
         stats = trainer.train_epoch(epoch, on_batch)
         val_mse = trainer.validate()
         row = {"epoch": epoch, **{k: stats[k] for k in ("loss", "recon", "kl", "perceptual")}, "val_mse": val_mse,
-               "lr": hyper.lr, "seconds": stats["seconds"], "samples_per_s": stats["samples"] / max(stats["seconds"], 1e-9)}
+               "lr": stats["lr"], "seconds": stats["seconds"], "samples_per_s": stats["samples"] / max(stats["seconds"], 1e-9)}
         state["history"].append(row)
         state["epoch"] = epoch
         if np.isfinite(val_mse) and (state["best_val_mse"] is None or val_mse < state["best_val_mse"]):
@@ -187,6 +190,12 @@ def _write_metrics(path: Path, history: list[dict[str, Any]]) -> None:
     writer.writeheader()
     writer.writerows({k: row[k] for k in COLUMNS} for row in history)
     write_atomic(path, text.getvalue().encode())
+
+
+def _schedule_settings(schedule: str, epochs: int) -> dict[str, Any]:
+    """The schedule's part of a run's settings: a cosine run's rates depend on its epochs, so they join it;
+    a constant run may be continued to any number of epochs."""
+    return {} if schedule == "constant" else {"lr_schedule": schedule, "epochs": epochs}
 
 
 def _digest(settings: dict[str, Any]) -> str:

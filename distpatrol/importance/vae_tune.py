@@ -64,7 +64,8 @@ def tune_vae(
         hyper = VAEHyper(**{k: trial.suggest_float(k, lo, hi, log=lg) for k, (lo, hi, lg) in SPACE.items()})
         torch.manual_seed(vae.seed)
         trainer = VAETrainer(model=VAEUNet(width=vae.width), hyper=hyper, perceptual=vae.perceptual, train=train,
-                             val=val, batch_size=vae.batch_size, seed=vae.seed, device=dev, **estimate)
+                             val=val, batch_size=vae.batch_size, seed=vae.seed, device=dev, **estimate,
+                             schedule=vae.lr_schedule, epochs=epochs)
         best = float("inf")
         for epoch in range(1, epochs + 1):
             trainer.train_epoch(epoch)

@@ -14,7 +14,7 @@ from distpatrol.config.schema import ExperimentConfig
 from distpatrol.importance.dataset import DatasetError, DatasetSpec, build_dataset
 from distpatrol.importance.optimizer_state import load_optimizer, save_optimizer
 from distpatrol.importance.dataset_split import DatasetSplit
-from distpatrol.importance.trainer import PAPER_LR, VAEHyper, VAETrainer, validation_estimate
+from distpatrol.importance.trainer import PAPER_LR, VAEHyper, VAETrainer, lr_factor, validation_estimate
 from distpatrol.importance.vae_train import TrainingError, train_vae
 from distpatrol.launch.envs import make_vec_env
 from distpatrol.models.registry import make_estimator
@@ -76,15 +76,49 @@ def test_metrics_pictures_and_the_best_epoch(run):
     for name in ("loss_curves.png", "examples.png"):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (out / "last.safetensors").is_file() and (out / "config.yaml").is_file()
-    assert json.loads((out / "optimizer.json").read_text())["param_groups"][0]["lr"] == PAPER_LR["algae_bloom"]
+    # cosine over the 2 epochs of 3 batches (12 samples, batch 4): the rate at each epoch's first batch, and the last
+    assert [float(r["lr"]) for r in rows] == pytest.approx([PAPER_LR["algae_bloom"], PAPER_LR["algae_bloom"] / 2])
+    last = PAPER_LR["algae_bloom"] * lr_factor("cosine", (1 + 8 / 12) / 2)
+    assert json.loads((out / "optimizer.json").read_text())["param_groups"][0]["lr"] == pytest.approx(last)
 
 
-def test_a_resumed_run_equals_one_straight_run(cfg, data, run, tmp_path):
-    out, _ = run
+def test_the_learning_rate_follows_its_schedule():
+    assert [lr_factor("cosine", p) for p in (0.0, 0.5)] == [1.0, 0.5]
+    assert lr_factor("cosine", 1.0) == pytest.approx(0.0, abs=1e-15) and lr_factor("cosine", 0.25) > 0.5
+    assert lr_factor("constant", 0.9) == 1.0
+    with pytest.raises(ValueError, match="unknown learning-rate schedule 'step'"):
+        lr_factor("step", 0.5)
+
+
+class _StopAt:
+    """A progress bar that stops the run at the first batch of `epoch` (a run cut short)."""
+
+    def __init__(self, epoch):
+        self.epoch = epoch
+
+    def __call__(self, name, total):
+        return self
+
+    def update(self, n, epoch, loss):
+        if epoch == self.epoch:
+            raise KeyboardInterrupt
+
+    def close(self):
+        pass
+
+
+@pytest.mark.parametrize("schedule", ["cosine", "constant"])
+def test_a_resumed_run_equals_one_straight_run(cfg, data, tmp_path, schedule):
+    cfg = with_overrides(cfg, [f"vae.lr_schedule={schedule}"])
     resumed = tmp_path / "resumed"
-    resumed.mkdir()
-    for name in out.iterdir():
-        (resumed / name.name).write_bytes(name.read_bytes())
+    if schedule == "cosine":  # cut short in its last epoch, then finished
+        with pytest.raises(KeyboardInterrupt):
+            train_vae(cfg, data, resumed, epochs=3, device="cpu", make_progress=_StopAt(3))
+        assert len(read_rows(resumed / "metrics.csv")) == 2
+        with pytest.raises(TrainingError, match="other epochs"):  # its rates depend on the run's epochs
+            train_vae(cfg, data, resumed, epochs=4, device="cpu")
+    else:  # a constant rate: a finished run may be taken further
+        train_vae(cfg, data, resumed, epochs=2, device="cpu")
     train_vae(cfg, data, resumed, epochs=3, device="cpu")
     straight = tmp_path / "straight"
     train_vae(cfg, data, straight, epochs=3, device="cpu")
@@ -128,7 +162,7 @@ def test_a_run_can_start_from_another_runs_weights(cfg, data, run, tmp_path, mon
     state = json.loads((taught / "state.json").read_text())
     assert state["settings"]["init"] == load_vae(taught / "vae.safetensors")[1]["init_sha256"]
     with pytest.raises(TrainingError, match="other init"):  # continued with no --init, or another file
-        train_vae(cfg, data, taught, epochs=2, device="cpu")
+        train_vae(cfg, data, taught, epochs=1, device="cpu")
     with pytest.raises(TrainingError, match="--init: .* has width 4, vae.width is 8"):
         train_vae(with_overrides(cfg, ["vae.width=8"]), data, tmp_path / "wide", epochs=1, device="cpu", init=init)
     other = save_vae(load_vae(init)[0], tmp_path / "other.safetensors", info={"map_shape": [16, 16]})
@@ -164,7 +198,7 @@ def test_validation_scores_the_workers_estimate(cfg, data, run, tmp_path):
         assert scores[samples, keep] == pytest.approx(float(((estimate - truth) ** 2)[:, water].mean()), rel=1e-5)
     assert len(set(scores.values())) == 3
     with pytest.raises(TrainingError, match="other estimate"):  # best epochs scored on another estimate
-        train_vae(with_overrides(cfg, ["env.vae_samples=1"]), data, out, epochs=3, device="cpu")
+        train_vae(with_overrides(cfg, ["env.vae_samples=1"]), data, out, epochs=2, device="cpu")
 
 
 def test_null_hyper_parameters_take_table_3(cfg):
