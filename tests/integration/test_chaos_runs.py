@@ -30,6 +30,7 @@ def test_a_slowed_replay_service_holds_the_workers_back_drops_nothing_and_recove
     assert all(growth < 50 for growth in result["rss_growth_mib"].values()), result
 
 
+@pytest.mark.long  # a minute or more on a slow day: after the default run (make test-long)
 def test_a_soak_polls_every_process_and_judges_it(tmp_path):
     result = chaos_soak(smoke("replay.capacity=300", "replay.min_size=32"), tmp_path, minutes=0.3, every_s=2.0)
     assert result["replay_full_at_s"] is not None and result["polls_after_full"] >= 2
@@ -51,6 +52,7 @@ def test_a_killed_replay_service_comes_back_from_its_snapshot_and_every_message_
     assert result["within_budgets"] and result["passed"], result
 
 
+@pytest.mark.long  # a minute or more on a slow day: after the default run (make test-long)
 def test_a_killed_learner_comes_back_the_workers_act_meanwhile_and_take_its_weights(tmp_path):
     # with the rate limiter on: the workers keep acting while the learner is gone
     cfg = smoke("train.checkpoint_every=100", "replay.samples_per_insert=1.0", "replay.error_buffer=64",
