@@ -166,6 +166,14 @@ def build_parser() -> argparse.ArgumentParser:
     bm.add_argument("--seconds", type=float, default=1.0, help="timing of each VAE maps/s figure")
     bm.add_argument("--json", action="store_true", help="print only the JSON object")
     bm.set_defaults(func=_cmd_bench_models)
+    bf = bench_sub.add_parser("floor", help="the VAE-UNet's error on a static algae dataset against the oracle that knows each lake's parameters", formatter_class=_formatter)
+    bf.add_argument("--data", type=Path, required=True, help="static algae_bloom dataset folder of `distpatrol vae dataset` (its test split)")
+    bf.add_argument("--vae", type=Path, required=True, help="VAE-UNet weights (vae.safetensors)")
+    bf.add_argument("--step", type=int, default=30, help="fleet step of the snapshot scored (one of the dataset's)")
+    bf.add_argument("--draws", type=int, default=32, help="re-runs of each lake averaged by the oracle")
+    bf.add_argument("--seed", type=int, default=0, help="seed of the oracle's re-runs and the VAE's prior draws")
+    bf.add_argument("--json", action="store_true", help="print only the JSON object")
+    bf.set_defaults(func=_cmd_bench_floor)
 
     chaos = sub.add_parser("chaos", help="fault and attack scenarios against the real roles (last line: one JSON object)", formatter_class=_formatter)
     chaos_sub = chaos.add_subparsers(dest="chaos_command", required=True, metavar="SCENARIO")
@@ -482,6 +490,24 @@ def _cmd_models_compare(args: argparse.Namespace) -> int:
         return 2
     print((out / "tables.md").read_text())
     print(f"written to {out}")
+    return 0
+
+
+def _cmd_bench_floor(args: argparse.Namespace) -> int:
+    from distpatrol.bench.floor import bench_floor
+
+    try:
+        result = bench_floor(args.data, args.vae, step=args.step, draws=args.draws, seed=args.seed, progress=not args.json)
+    except (ValueError, FileNotFoundError) as err:
+        print(f"distpatrol: error: {err}", file=sys.stderr)
+        return 2
+    if not args.json:
+        print(f"RMSE at step {result['step']}: VAE-UNet {result['rmse']['vae_unet']:.4f}, oracle {result['rmse']['oracle']:.4f}", file=sys.stderr)
+        for band in result["bands"]:
+            to = "inf" if band["to"] is None else band["to"]
+            mse = "  ".join(f"{name} {v:.5f}" if v is not None else f"{name} -" for name, v in band["mse"].items())
+            print(f"  distance [{band['from']}, {to}) {band['cells_per_lake']:7.1f} cells/lake  MSE {mse}", file=sys.stderr)
+    print(json.dumps(result))
     return 0
 
 

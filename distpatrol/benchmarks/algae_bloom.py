@@ -99,6 +99,7 @@ class AlgaeBloomGroundTruth(GridGroundTruth):
         self._spin = np.zeros(self.batch)
         self._blooms = np.zeros(self.batch, dtype=np.int64)
         self._rejected = np.zeros(self.batch, dtype=np.int64)
+        self._clouds: list[tuple[np.ndarray, np.ndarray, np.ndarray, int] | None] = [None] * self.batch
         empty = np.zeros((2, 0), dtype=np.float32)
         self._assemble([empty] * self.batch, [np.zeros(0, dtype=np.int32)] * self.batch)
 
@@ -152,16 +153,8 @@ class AlgaeBloomGroundTruth(GridGroundTruth):
         n_blooms = min(int(rng.integers(1, self.max_blooms + 1)), len(self._water_cells))
         sites = self._water_cells[rng.choice(len(self._water_cells), n_blooms, replace=False)] + 0.5
         sizes = rng.integers(self.particles_per_bloom[0], self.particles_per_bloom[1] + 1, n_blooms)
-        spread = np.repeat(rng.uniform(*BLOOM_SIGMA, n_blooms), sizes)
-        origin = np.repeat(sites.T, sizes, axis=1)
-        pos = (origin + spread * rng.standard_normal(origin.shape)).astype(np.float32)
-        for _ in range(PLACEMENT_TRIES):
-            off = ~self._on_water(pos)
-            if not off.any():
-                break
-            pos[:, off] = origin[:, off] + spread[off] * rng.standard_normal((2, int(off.sum())))
-        off = ~self._on_water(pos)
-        pos[:, off] = origin[:, off]
+        sigmas = rng.uniform(*BLOOM_SIGMA, n_blooms)
+        pos = self._place(np.repeat(sites.T, sizes, axis=1), np.repeat(sigmas, sizes), rng)
         angle = rng.uniform(0.0, 2.0 * np.pi)
         self._wind[:, b] = rng.uniform(*WIND_SPEED) * np.array([np.cos(angle), np.sin(angle)])
         jitter = CURRENT_JITTER * np.array(self.shape) * rng.normal(size=2)
@@ -170,7 +163,48 @@ class AlgaeBloomGroundTruth(GridGroundTruth):
         self._blooms[b] = n_blooms
         self._rejected[b] = 0
         ticks = int(rng.integers(self.warmup_steps[0], self.warmup_steps[1] + 1))
+        self._clouds[b] = (sites, sizes, sigmas, ticks)
         return self._warm_up(b, pos, ticks)
+
+    def _place(self, origin: np.ndarray, spread: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Draw (2, n) float32 particles around ``origin`` with per-particle ``spread``, redrawing those on land."""
+        pos = (origin + spread * rng.standard_normal(origin.shape)).astype(np.float32)
+        for _ in range(PLACEMENT_TRIES):
+            off = ~self._on_water(pos)
+            if not off.any():
+                break
+            pos[:, off] = origin[:, off] + spread[off] * rng.standard_normal((2, int(off.sum())))
+        off = ~self._on_water(pos)
+        pos[:, off] = origin[:, off]
+        return pos
+
+    def expected_field(self, b: int, draws: int, rng: np.random.Generator) -> np.ndarray:
+        """Mean (H, W) float32 field of ``draws`` re-runs of static lake ``b``'s reset: its blooms, wind, current
+        and warm-up kept, its particles drawn anew from ``rng``.
+
+        This is E[field | the lake's hidden parameters], up to a Monte-Carlo error of Var/K over K
+        draws: the estimate of an observer who knows how the lake was drawn but not where its
+        particles went. An estimator that sees only samples knows less, except about particles near
+        its samples, so this is a reference floor for importance models rather than a strict bound.
+        """
+        self._require_reset()
+        if self.dynamic:
+            raise ValueError("expected_field needs a static lake; a dynamic one moves after its reset")
+        if draws < 1:
+            raise ValueError(f"draws must be >= 1, got {draws}")
+        sites, sizes, sigmas, ticks = self._clouds[b]
+        origin = np.tile(np.repeat(sites.T, sizes, axis=1), draws)
+        pos = self._place(origin, np.tile(np.repeat(sigmas, sizes), draws), rng)
+        drift, gain = self._drifts()[:, b : b + 1], self._gains()[b]
+        pivot = self._centre[:, b : b + 1].astype(np.float32)
+        cell = self._cell_of(pos)
+        for _ in range(ticks):
+            pos, cell, _ = self._advance(pos, cell, drift, pivot, gain, rng.random(pos.shape, dtype=np.float32))
+        run = np.repeat(np.arange(draws), int(sizes.sum())) * self.mask.size
+        counts = np.bincount(run + cell, minlength=draws * self.mask.size).reshape(draws, *self.shape)
+        fields = np.sqrt(counts).astype(np.float32)
+        normalise_over_water(GaussianBlur(fields.shape, self.blur_sigma)(fields, out=fields), self.mask, out=fields)
+        return fields.mean(axis=0)
 
     def _warm_up(self, b: int, pos: np.ndarray, ticks: int) -> tuple[np.ndarray, np.ndarray]:
         """Run ``ticks`` ticks of lake ``b`` alone, with the same draws as ``step()``; return positions and cells."""

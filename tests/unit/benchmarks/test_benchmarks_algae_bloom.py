@@ -104,3 +104,30 @@ def test_invalid_parameters(island_lake):
         AlgaeBloomGroundTruth(island_lake, 1, particles_per_bloom=(5, 2))
     with pytest.raises(ValueError, match="warmup_steps"):
         AlgaeBloomGroundTruth(island_lake, 1, warmup_steps=(-1, 2))
+
+
+def test_expected_field_is_the_mean_over_re_runs_of_the_lake_itself(island_lake):
+    truth = AlgaeBloomGroundTruth(island_lake, 3, warmup_steps=(20, 40))
+    truth.reset(np.arange(3), np.array([5, 6, 7]))
+    fields = truth.field.copy()
+    mean = truth.expected_field(0, 64, np.random.default_rng(0))
+    again = truth.expected_field(0, 64, np.random.default_rng(0))
+    assert mean.shape == island_lake.shape and mean.dtype == np.float32
+    np.testing.assert_array_equal(mean, again)
+    assert not mean[~island_lake].any() and 0 <= mean.min() and mean.max() <= 1
+    own = ((mean - fields[0]) ** 2)[island_lake].mean()
+    others = [((truth.expected_field(b, 64, np.random.default_rng(0)) - fields[0]) ** 2)[island_lake].mean() for b in (1, 2)]
+    assert own < 0.5 * min(others)
+    np.testing.assert_array_equal(truth.field, fields)  # the lakes themselves are left as they were
+
+
+def test_expected_field_refuses_a_dynamic_lake_and_no_draws(island_lake):
+    static = AlgaeBloomGroundTruth(island_lake, 1)
+    with pytest.raises(RuntimeError, match="never reset"):
+        static.expected_field(0, 4, np.random.default_rng(0))
+    static.reset(np.array([0]), np.array([1]))
+    with pytest.raises(ValueError, match="draws must be >= 1"):
+        static.expected_field(0, 0, np.random.default_rng(0))
+    dynamic, _ = run(island_lake, 1, 0)
+    with pytest.raises(ValueError, match="static lake"):
+        dynamic.expected_field(0, 4, np.random.default_rng(0))
