@@ -42,6 +42,7 @@ def test_a_soak_polls_every_process_and_judges_it(tmp_path):
     assert 0 < rows[-1]["replay_size"] <= 300 and all(row["learner"]["series"] for row in rows)
 
 
+@pytest.mark.long  # two minutes on a slow day: after the default run (make test-long)
 def test_a_killed_replay_service_comes_back_from_its_snapshot_and_every_message_is_accounted_for(tmp_path):
     result = chaos_role_kill(smoke(), tmp_path, role="replay", kill_at_s=8.0, after_s=16.0, snapshot_every_s=3.0)
     assert result["back_s"] is not None and result["replay_size"]["restored"] > 0, result
