@@ -13,7 +13,6 @@ from scipy.ndimage import distance_transform_edt
 from distpatrol.importance.dataset import DatasetError, DatasetSpec, read_manifest
 from distpatrol.importance.dataset_split import DatasetSplit
 from distpatrol.importance.missions import mission_ground_truth
-from distpatrol.maps import load_lake
 from distpatrol.models.vae_checkpoint import load_vae
 
 #: Edges, in cells, of the bands of distance to the nearest measured cell that the errors are split into.

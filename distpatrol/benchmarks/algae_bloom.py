@@ -195,27 +195,28 @@ class AlgaeBloomGroundTruth(GridGroundTruth):
         sites, sizes, sigmas, ticks = self._clouds[b]
         origin = np.tile(np.repeat(sites.T, sizes, axis=1), draws)
         pos = self._place(origin, np.tile(np.repeat(sigmas, sizes), draws), rng)
-        drift, gain = self._drifts()[:, b : b + 1], self._gains()[b]
-        pivot = self._centre[:, b : b + 1].astype(np.float32)
-        cell = self._cell_of(pos)
-        for _ in range(ticks):
-            pos, cell, _ = self._advance(pos, cell, drift, pivot, gain, rng.random(pos.shape, dtype=np.float32))
+        _, cell, _ = self._drive(b, pos, ticks, rng)
+        fields = np.empty((draws, *self.shape), dtype=np.float32)
         run = np.repeat(np.arange(draws), int(sizes.sum())) * self.mask.size
-        counts = np.bincount(run + cell, minlength=draws * self.mask.size).reshape(draws, *self.shape)
-        fields = np.sqrt(counts).astype(np.float32)
-        normalise_over_water(GaussianBlur(fields.shape, self.blur_sigma)(fields, out=fields), self.mask, out=fields)
+        self._raster(run + cell, GaussianBlur(fields.shape, self.blur_sigma), fields, fields)
         return fields.mean(axis=0)
 
     def _warm_up(self, b: int, pos: np.ndarray, ticks: int) -> tuple[np.ndarray, np.ndarray]:
         """Run ``ticks`` ticks of lake ``b`` alone, with the same draws as ``step()``; return positions and cells."""
-        rng, n = self._rngs[b], pos.shape[1]
+        pos, cell, rejected = self._drive(b, pos, ticks, self._rngs[b])
+        self._rejected[b] += rejected
+        return pos, cell
+
+    def _drive(self, b: int, pos: np.ndarray, ticks: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, int]:
+        """Move (2, n) particles ``ticks`` ticks in lake ``b``'s wind and current with noise from ``rng``; return
+        positions, cells and the number of moves rejected."""
         drift, gain = self._drifts()[:, b : b + 1], self._gains()[b]
         pivot = self._centre[:, b : b + 1].astype(np.float32)
-        cell = self._cell_of(pos)
+        cell, rejected = self._cell_of(pos), 0
         for _ in range(ticks):
-            pos, cell, on_water = self._advance(pos, cell, drift, pivot, gain, rng.random((2, n), dtype=np.float32))
-            self._rejected[b] += n - int(on_water.sum())
-        return pos, cell
+            pos, cell, on_water = self._advance(pos, cell, drift, pivot, gain, rng.random(pos.shape, dtype=np.float32))
+            rejected += pos.shape[1] - int(on_water.sum())
+        return pos, cell, rejected
 
     def _assemble(self, positions: list[np.ndarray], cells: list[np.ndarray]) -> None:
         """Concatenate per-lake particles into the flat arrays the vectorised tick runs on."""
@@ -271,7 +272,11 @@ class AlgaeBloomGroundTruth(GridGroundTruth):
         return np.where(on_water, moved, pos), np.where(on_water, moved_cell, cell), on_water
 
     def _rasterise(self) -> None:
-        """Rebuild the fields: square root of the per-cell particle counts, blurred, normalised over the water."""
-        counts = np.bincount(self._base + self._cell, minlength=self._field.size).reshape(self._field.shape)
-        np.sqrt(counts, out=self._raw)
-        normalise_over_water(self._blur(self._raw, out=self._raw), self.mask, out=self._field)
+        """Rebuild the fields from the particles."""
+        self._raster(self._base + self._cell, self._blur, self._raw, self._field)
+
+    def _raster(self, flat: np.ndarray, blur: GaussianBlur, raw: np.ndarray, out: np.ndarray) -> None:
+        """Write into ``out`` the fields of particles at flat (field x H*W + cell) indices ``flat``: the square root
+        of the per-cell counts (in ``raw``), blurred, normalised over the water."""
+        np.sqrt(np.bincount(flat, minlength=raw.size).reshape(raw.shape), out=raw)
+        normalise_over_water(blur(raw, out=raw), self.mask, out=out)
