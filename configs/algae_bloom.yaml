@@ -6,5 +6,6 @@ env:
 benchmark:
   max_blooms: 6
   dt: 0.05
+  algae_model: paper  # reference: the authors' generator (static only, REFERENCE_SPEC §3.2)
 run:
   name: algae_bloom

@@ -10,9 +10,9 @@ import numpy as np
 import torch
 from scipy.ndimage import distance_transform_edt
 
+from distpatrol.benchmarks import configured_ground_truth
 from distpatrol.importance.dataset import DatasetError, DatasetSpec, read_manifest
 from distpatrol.importance.dataset_split import DatasetSplit
-from distpatrol.importance.missions import mission_ground_truth
 from distpatrol.models.vae_checkpoint import load_vae
 
 #: Edges, in cells, of the bands of distance to the nearest measured cell that the errors are split into.
@@ -32,12 +32,14 @@ def bench_floor(data: Path, vae: Path, *, step: int = 30, draws: int = 32, seed:
     if manifest["benchmark"] != "algae_bloom" or manifest["dynamic"]:
         kind = "algae_bloom_dynamic" if manifest["dynamic"] else manifest["benchmark"]
         raise DatasetError(f"{data}: a {kind} dataset; the floor is defined for static algae_bloom datasets only")
+    spec = DatasetSpec.from_settings(manifest["settings"])
+    if spec.bench.algae_model != "paper":
+        raise DatasetError(f"{data}: made with benchmark.algae_model={spec.bench.algae_model}; the floor needs the paper's generator")
     split = DatasetSplit(Path(data), "test")
     if step not in split.steps:
         raise DatasetError(f"{data}: no snapshot at step {step}; its snapshots are at steps {split.steps.tolist()}")
-    spec = DatasetSpec.from_settings(manifest["settings"])
     lakes = split.ground_truths
-    truth = mission_ground_truth(dataclasses.replace(spec.env, batch=lakes), spec.bench, split.mask)
+    truth = configured_ground_truth(dataclasses.replace(spec.env, batch=lakes), spec.bench, split.mask)
     truth.reset(np.arange(lakes), manifest["splits"]["test"]["seeds"][0] + np.arange(lakes))
     fields = truth.field.copy()
     stored = split.truth[:, 0].astype(np.float32)

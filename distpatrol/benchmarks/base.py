@@ -28,7 +28,7 @@ class GroundTruth(Protocol):
 
     @property
     def field(self) -> np.ndarray:
-        """The (B, H, W) float32 fields: 0 on land, min 0 and max 1 over each lake's water."""
+        """The (B, H, W) float32 fields: 0 on land, in [0, 1] on water (min 0 and max 1 unless a generator says otherwise)."""
         ...
 
     def read(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:

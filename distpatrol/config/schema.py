@@ -113,6 +113,8 @@ class BenchmarkConfig:
     """Algae bloom: the number of blooms is uniform in 1..max_blooms (paper: up to 6)."""
     dt: float = param(0.05, gt=0.0, le=1.0)
     """Algae bloom integration step (paper Table 1: 0.05)."""
+    algae_model: str = param("paper", choices=("paper", "reference"))
+    """Algae bloom generator: paper (§5.1: clouds moved by wind and current; max_blooms, dt) or reference (the authors' code, REFERENCE_SPEC §3.2: 1-4 clouds at their reset, binary occupancy; static only)."""
 
 
 @dataclass(frozen=True)
@@ -446,3 +448,5 @@ class ExperimentConfig:
             raise Invalid("transport.kind", "backend ray runs roles in separate processes: it needs transport.kind zenoh")
         if self.vae.online and self.env.estimator != "vae_unet":
             raise Invalid("vae.online", f"online VAE training needs env.estimator vae_unet, got {self.env.estimator}")
+        if self.benchmark.algae_model == "reference" and self.env.benchmark == "algae_bloom" and self.env.dynamic:
+            raise Invalid("benchmark.algae_model", "reference is the authors' static algae bloom; env.dynamic needs algae_model paper")

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from distpatrol.agents.heuristics.nrpp import NRPPlanner
-from distpatrol.benchmarks import make_ground_truth
+from distpatrol.benchmarks import configured_ground_truth
 from distpatrol.config.schema import ExperimentConfig
 from distpatrol.core import Estimator
 from distpatrol.env.patrolling import VecPatrolEnv
@@ -83,9 +83,7 @@ def build_fleet(cfg: ExperimentConfig, batch: int, *, seed: int) -> tuple[VecPat
     """B lakes of cfg.env with its ground truth, a StreamRecorder as the env's estimator, and NRPP agents."""
     env_cfg = dataclasses.replace(cfg.env, batch=batch)
     lake = load_lake(env_cfg.map, cell_size_m=env_cfg.cell_size_m)
-    bench = cfg.benchmark
-    params = {"max_peaks": bench.max_peaks} if env_cfg.benchmark == "shekel" else {"max_blooms": bench.max_blooms, "dt": bench.dt}
-    truth = make_ground_truth(env_cfg.benchmark, lake.mask, batch, dynamic=env_cfg.dynamic, **params)
+    truth = configured_ground_truth(env_cfg, cfg.benchmark, lake.mask)
     env = VecPatrolEnv(env_cfg, lake, truth, StreamRecorder(lake.mask, batch), seed=seed)
     return env, NRPPlanner(env, seed=seed)
 

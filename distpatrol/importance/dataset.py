@@ -75,6 +75,8 @@ class DatasetSpec:
         except ValueError as error:
             raise DatasetError(f"vae.snapshots, vae.mission_steps: {error}") from error
         env = dataset_env_config(cfg.env, benchmark, agents=vae.dataset_agents, mission_steps=vae.mission_steps, batch=chunk)
+        if env.dynamic and cfg.benchmark.algae_model == "reference":
+            raise DatasetError("benchmark.algae_model: reference is the authors' static algae bloom; algae_bloom_dynamic needs paper")
         return cls(benchmark, dict(counts), vae.snapshots, vae.mission_steps, vae.dataset_agents, chunk, env, cfg.benchmark)
 
     @property

@@ -8,7 +8,7 @@ from typing import NamedTuple
 import numpy as np
 
 from distpatrol.agents.heuristics.nrpp import NRPPlanner
-from distpatrol.benchmarks import GroundTruth, make_ground_truth
+from distpatrol.benchmarks import configured_ground_truth
 from distpatrol.config.schema import BenchmarkConfig, EnvConfig
 from distpatrol.env.patrolling import VecPatrolEnv
 from distpatrol.maps import Lake
@@ -53,13 +53,7 @@ def dataset_env_config(env: EnvConfig, benchmark: str, *, agents: int, mission_s
 
 def mission_env(env: EnvConfig, bench: BenchmarkConfig, lake: Lake) -> VecPatrolEnv:
     """A VecPatrolEnv of env.batch lakes whose estimator is a `SampleMap`."""
-    return VecPatrolEnv(env, lake, mission_ground_truth(env, bench, lake.mask), SampleMap(lake.mask, env.batch))
-
-
-def mission_ground_truth(env: EnvConfig, bench: BenchmarkConfig, mask: np.ndarray) -> GroundTruth:
-    """The ground truth of env.batch lakes that `mission_env` samples."""
-    params = {"max_peaks": bench.max_peaks} if env.benchmark == "shekel" else {"max_blooms": bench.max_blooms, "dt": bench.dt}
-    return make_ground_truth(env.benchmark, mask, env.batch, dynamic=env.dynamic, **params)
+    return VecPatrolEnv(env, lake, configured_ground_truth(env, bench, lake.mask), SampleMap(lake.mask, env.batch))
 
 
 def record_missions(env: VecPatrolEnv, seeds: np.ndarray, steps: np.ndarray, *, planner_seed: int = 0) -> Snapshots:

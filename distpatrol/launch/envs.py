@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from distpatrol.benchmarks import make_ground_truth
+from distpatrol.benchmarks import configured_ground_truth
 from distpatrol.config.schema import BenchmarkConfig, EnvConfig
 from distpatrol.env.patrolling import VecPatrolEnv
 from distpatrol.maps import load_lake
@@ -13,11 +13,7 @@ def make_vec_env(env: EnvConfig, bench: BenchmarkConfig | None = None, *, seed: 
     """A vectorized environment of env.batch lakes as the config describes."""
     bench = bench or BenchmarkConfig()
     lake = load_lake(env.map, cell_size_m=env.cell_size_m)
-    params = {"max_peaks": bench.max_peaks} if env.benchmark == "shekel" else {
-        "max_blooms": bench.max_blooms,
-        "dt": bench.dt,
-    }
-    truth = make_ground_truth(env.benchmark, lake.mask, env.batch, dynamic=env.dynamic, **params)
+    truth = configured_ground_truth(env, bench, lake.mask)
     model = None
     if env.estimator == "vae_unet":
         from distpatrol.models.vae_checkpoint import load_vae  # torch, only when asked for

@@ -31,6 +31,8 @@ def files(tmp_path_factory):
     cfg = load_config(ExperimentConfig, None, TINY)
     for benchmark in ("algae_bloom", "shekel"):
         build_dataset(DatasetSpec.from_config(cfg, benchmark, {"train": 1, "val": 1, "test": 6}, chunk=3), root / benchmark, workers=1)
+    authors = load_config(ExperimentConfig, None, [*TINY, "benchmark.algae_model=reference"])
+    build_dataset(DatasetSpec.from_config(authors, "algae_bloom", {"train": 1, "val": 1, "test": 2}, chunk=3), root / "reference", workers=1)
     return root, save_vae(VAEUNet(width=4), root / "vae.safetensors")
 
 
@@ -54,6 +56,8 @@ def test_bench_floor_names_what_is_wrong(files):
     root, vae = files
     with pytest.raises(DatasetError, match="static algae_bloom datasets only"):
         bench_floor(root / "shekel", vae, progress=False)
+    with pytest.raises(DatasetError, match="algae_model=reference; the floor needs the paper's generator"):
+        bench_floor(root / "reference", vae, progress=False)
     with pytest.raises(DatasetError, match=r"no snapshot at step 5; its snapshots are at steps \[4, 8\]"):
         bench_floor(root / "algae_bloom", vae, step=5, progress=False)
     with pytest.raises(FileNotFoundError, match="no VAE-UNet weights"):

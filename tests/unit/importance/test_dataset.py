@@ -148,6 +148,8 @@ def test_a_folder_of_other_settings_or_contents_is_refused(tiny, tmp_path):
         build_dataset(tiny_spec(), tmp_path, workers=1)
     with pytest.raises(DatasetError, match="snapshots <= mission_steps"):
         tiny_spec("vae.snapshots=13")
+    with pytest.raises(DatasetError, match="algae_bloom_dynamic needs paper"):
+        tiny_spec("benchmark.algae_model=reference", benchmark="algae_bloom_dynamic")
 
 
 def test_dynamic_algae_bloom_stores_the_truth_of_every_snapshot(tmp_path):
