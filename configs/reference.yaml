@@ -8,7 +8,10 @@
 # - consensus only keeps landing cells distinct (d_safe = 1);
 # - the VAE-UNet's estimate is one prior draw, not the mean of several, and keeps the network's value at
 #   measured cells;
-# - the VAE-UNet is trained at a constant learning rate (the project decays it along a cosine).
+# - the VAE-UNet is trained at a constant learning rate (the project decays it along a cosine);
+# - with env.benchmark=algae_bloom, the authors' static algae bloom: 1-4 particle clouds at their reset,
+#   binary occupancy, not normalised (REFERENCE_SPEC §3.2). It has no dynamic variant: the dynamic algae
+#   bloom needs benchmark.algae_model=paper.
 # Defects of that code are not reproduced: moves never end on fractional positions or on land,
 # diagonal moves are checked at their real landing cell, the agent is visible in its own first
 # observation, and finished agents are not re-sampled.
@@ -24,6 +27,8 @@ env:
   d_safe: 1.0
   vae_samples: 1
   vae_keep_measured: false
+benchmark:
+  algae_model: reference
 vae:
   lr_schedule: constant
 run:
