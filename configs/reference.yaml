@@ -5,7 +5,8 @@
 # - reward 100 * (sum dw / S) * (sum omega_hat / S + omega0) with a fleet-wide scalar S and
 #   omega0 = 0.1 (the paper's Eq. 8 uses a per-cell redundancy rho instead);
 # - coverage by a Euclidean disc of radius 2 (13 cells) instead of graph distance;
-# - consensus only keeps landing cells distinct (d_safe = 1);
+# - consensus only keeps landing cells distinct (d_safe = 1), and checks the landings only, not the
+#   boats' distance along their moves (env.consensus_whole_move: false);
 # - the VAE-UNet's estimate is one prior draw, not the mean of several, and keeps the network's value at
 #   measured cells;
 # - the VAE-UNet is trained at a constant learning rate (the project decays it along a cosine);
@@ -25,6 +26,7 @@ env:
   coverage: euclidean
   kappa: 2.0
   d_safe: 1.0
+  consensus_whole_move: false
   vae_samples: 1
   vae_keep_measured: false
 benchmark:

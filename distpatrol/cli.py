@@ -131,6 +131,12 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--steps", type=int, default=1500, help="vectorized steps to time")
     be.add_argument("--json", action="store_true", help="print only the JSON object")
     be.set_defaults(func=_cmd_bench_env)
+    bc = bench_sub.add_parser("consensus", help="closest approach of every pair of boats during each move, and stays, per policy", formatter_class=_formatter)
+    _add_config_args(bc)
+    bc.add_argument("--policy", default="random,greedy,vrp,nrpp,lawnmower", help="comma-separated methods: random, planners, checkpoints")
+    bc.add_argument("--steps", type=int, default=1100, help="vectorized steps per policy (env.batch lakes each)")
+    bc.add_argument("--json", action="store_true", help="print only the JSON object")
+    bc.set_defaults(func=_cmd_bench_consensus)
     bl = bench_sub.add_parser("learner", help="double-DQN updates/s of the fast and paper presets", formatter_class=_formatter)
     bl.add_argument("--batch", type=int, default=64, help="transitions per update")
     bl.add_argument("--threads", type=int, default=2, help="torch CPU threads")
@@ -335,6 +341,21 @@ def _cmd_bench_env(args: argparse.Namespace) -> int:
         print(f"default map {result['map']}: {result['agent_steps_per_s']:,.0f} agent-steps/s ({result['step_ms']} ms/step)")
         if isinstance(grid, dict):
             print(f"authors' grid: {grid['agent_steps_per_s']:,.0f} agent-steps/s ({grid['step_ms']} ms/step)")
+    print(json.dumps(result))
+    return 0
+
+
+def _cmd_bench_consensus(args: argparse.Namespace) -> int:
+    from distpatrol.bench.consensus import bench_consensus
+
+    cfg = _load(args)
+    result = bench_consensus(cfg, [m for m in args.policy.split(",") if m], steps=args.steps)
+    if not args.json:
+        rule = "whole moves" if result["whole_move"] else "landings only"
+        print(f"safe consensus over {rule}, d_safe {result['d_safe']}:")
+        for spec, r in result["policies"].items():
+            print(f"  {spec}: {r['closer_than_d_safe']} of {r['pair_moves']:,} pair-moves closer than d_safe, "
+                  f"closest {r['closest_cells']} cells, {r['stays_per_1000_agent_steps']} stays per 1,000 agent-steps")
     print(json.dumps(result))
     return 0
 

@@ -68,7 +68,9 @@ class EnvConfig:
     trail_length: int = param(10, ge=1, le=64)
     """Waypoints in the fading own-trail channel of the reference observation."""
     d_safe: float = param(2.0, ge=0.0)
-    """Safe consensus: minimum Euclidean distance in cells between any two agents after a move."""
+    """Safe consensus: minimum Euclidean distance in cells between any two agents."""
+    consensus_whole_move: bool = True
+    """Safe consensus keeps d_safe at every instant of a move, the boats moving in straight lines over the step; false: at the landing cells only (the paper's rule)."""
     start_positions: tuple[tuple[int, int], ...] = ()
     """Fixed start cells (row, col), one per agent; empty means random water cells at least start_separation apart."""
     start_separation: float = param(4.0, ge=0.0)

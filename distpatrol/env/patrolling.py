@@ -136,7 +136,8 @@ class VecPatrolEnv:
 
     def consensus(self, values: np.ndarray) -> Consensus:
         """Safe consensus over (B, N, 8) action values for the current positions."""
-        return safe_consensus(values, self.positions, self.active, self.moves, self.cfg.d_safe)
+        cfg = self.cfg
+        return safe_consensus(values, self.positions, self.active, self.moves, cfg.d_safe, cfg.consensus_whole_move)
 
     def step(self, actions: np.ndarray) -> StepOutput:
         """Move every active agent by its action (-1 = stay) and advance the lakes."""

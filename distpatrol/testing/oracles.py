@@ -53,3 +53,13 @@ def naive_neighbourhood(mask: np.ndarray, cell, kappa: float, metric: str) -> se
                 seen[(nr, nc)] = seen[(r, c)] + 1
                 queue.append((nr, nc))
     return set(seen)
+
+
+def sampled_min_separation(before: np.ndarray, after: np.ndarray, instants: int = 101) -> np.ndarray:
+    """(B,) smallest distance between any two agents over a step, agents moving straight from `before` to `after` (B, N, 2), sampled at `instants` times."""
+    t = np.linspace(0.0, 1.0, instants)[:, None, None, None]
+    pos = before[None].astype(np.float64) + t * (after[None].astype(np.float64) - before[None])  # (T, B, N, 2)
+    gap = np.linalg.norm(pos[:, :, :, None, :] - pos[:, :, None, :, :], axis=-1)  # (T, B, N, N)
+    n = before.shape[1]
+    gap[..., np.arange(n), np.arange(n)] = np.inf
+    return gap.min(axis=(0, 2, 3))

@@ -20,7 +20,7 @@ def closeness(preferred: np.ndarray) -> np.ndarray:
 def act_safely(env, values: np.ndarray, stay: np.ndarray | None = None) -> np.ndarray:
     """(B, N) actions of safe consensus over `values`; agents in `stay` (B, N) stay and keep their cells claimed."""
     active = env.active if stay is None else env.active & ~stay
-    return safe_consensus(values, env.positions, active, env.moves, env.cfg.d_safe).actions
+    return safe_consensus(values, env.positions, active, env.moves, env.cfg.d_safe, env.cfg.consensus_whole_move).actions
 
 
 class EpisodeWatch:

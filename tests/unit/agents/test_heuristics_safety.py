@@ -1,16 +1,20 @@
-"""Every planner returns only safe actions and keeps d_safe over whole episodes on random lakes; reruns repeat."""
+"""Every planner returns only safe actions and keeps d_safe along every move of whole episodes on random lakes; reruns repeat."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from distpatrol.agents.dqn.networks import DuelingQNetwork
+from distpatrol.agents.dqn.policy import QPolicy
 from distpatrol.agents.heuristics import PLANNERS, make_planner
 from distpatrol.env.fleet import FleetPlacementError
 from distpatrol.maps import random_lake
 from distpatrol.testing.envs import make_env
+from distpatrol.testing.oracles import sampled_min_separation
 
 SETTINGS = settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -19,7 +23,7 @@ cases = st.fixed_dictionaries(
         "lake_seed": st.integers(0, 10_000),
         "shape": st.sampled_from([(16, 16), (20, 28), (28, 28)]),
         "seed": st.integers(0, 2**31),
-        "n_agents": st.integers(1, 5),
+        "n_agents": st.integers(1, 8),
         "d_safe": st.sampled_from([0.0, 1.5, 2.0, 3.0]),
         "movement_length": st.integers(1, 3),
     }
@@ -42,7 +46,7 @@ def _env(p, **extra):
 
 def _run(env, policy) -> list[np.ndarray]:
     """Play the episode to its end, checking every action; returns the actions taken."""
-    taken, d2 = [], env.cfg.d_safe**2 - 1e-9
+    taken = []
     while env.active.any():
         actions = np.asarray(policy.act(env))
         assert actions.shape == (env.batch, env.n_agents)
@@ -51,10 +55,10 @@ def _run(env, policy) -> list[np.ndarray]:
         b, i = np.nonzero(moving)
         pos = env.positions[b, i].astype(np.int64)
         assert env.moves.complete[pos[:, 0], pos[:, 1], actions[b, i]].all(), "a move leaves the water"
+        before = env.positions.copy()
         env.step(actions)
-        gap = env.positions[:, :, None, :].astype(np.int64) - env.positions[:, None, :, :]
-        dist2 = (gap**2).sum(axis=3) + np.where(np.eye(env.n_agents, dtype=bool), np.inf, 0.0)
-        assert (dist2 >= d2).all(), "two agents closer than d_safe"
+        closest = sampled_min_separation(before, env.positions)  # the landings (t = 1) included
+        assert (closest >= env.cfg.d_safe - 1e-9).all(), "two agents closer than d_safe during a move"
         taken.append(actions)
     return taken
 
@@ -72,6 +76,18 @@ def test_planner_is_safe_over_episodes(name, p):
         _run(env, policy)
     except ValueError as err:  # VRP: random starts split by an island or a channel from agent 0's lattice
         assert name == "vrp" and "not reachable by whole moves" in str(err)
+
+
+@SETTINGS
+@given(p=cases.filter(lambda p: min(p["shape"]) >= 28))  # the fast preset's smallest map
+def test_q_policy_is_safe_over_episodes(p):
+    """A Q-network's greedy values through safe consensus keep the same guarantees as the planners."""
+    env = _env(p)
+    if env is None:
+        return
+    torch.manual_seed(p["seed"] % 1000)
+    net = DuelingQNetwork(len(env.channels), env.height, env.width, "fast")
+    _run(env, QPolicy(net, env.batch, device=torch.device("cpu")))
 
 
 @pytest.mark.parametrize("name", ["greedy", "lawnmower", "nrpp"])

@@ -11,7 +11,7 @@ from distpatrol.env.fleet import FleetPlacementError
 from distpatrol.maps import random_lake
 
 from distpatrol.testing.envs import make_env
-from distpatrol.testing.oracles import naive_move, naive_neighbourhood
+from distpatrol.testing.oracles import naive_move, naive_neighbourhood, sampled_min_separation
 
 SETTINGS = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -20,7 +20,7 @@ episodes = st.fixed_dictionaries(
         "lake_seed": st.integers(0, 10_000),
         "shape": st.sampled_from([(16, 16), (20, 28), (32, 32)]),
         "seed": st.integers(0, 2**31),
-        "n_agents": st.integers(1, 6),
+        "n_agents": st.integers(1, 8),
         "d_safe": st.sampled_from([0.0, 1.0, 2.0, 3.0]),
         "coverage": st.sampled_from(["graph", "euclidean"]),
         "kappa": st.sampled_from([1.0, 1.5, 2.0, 3.0]),
@@ -47,7 +47,7 @@ def _env(p, **extra):
 @SETTINGS
 @given(episodes)
 def test_safe_fleet_invariants(p):
-    """Water only, no land crossed, d_safe kept, idleness bounded, rewards >= 0, rho counts overlaps."""
+    """Water only, no land crossed, d_safe kept along every move, idleness bounded, rewards >= 0, rho counts overlaps."""
     env = _env(p)
     if env is None:
         return
@@ -58,6 +58,7 @@ def test_safe_fleet_invariants(p):
         was_active = env.active.copy()
         actions = policy.act(env)
         out = env.step(actions)
+        assert (sampled_min_separation(before, env.positions) >= p["d_safe"] - 1e-9).all(), "closer than d_safe mid-move"
         for b in range(env.batch):
             for i in range(env.n_agents):
                 if was_active[b, i] and actions[b, i] >= 0:
