@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from distpatrol.env.moves import MoveTable
+
 
 class FleetPlacementError(ValueError):
     """The fleet cannot be placed on this lake as asked."""
@@ -49,8 +51,22 @@ def random_starts(
     )
 
 
-def lattice_cells(water_cells: np.ndarray, spacing: int) -> np.ndarray:
-    """The water cells of the spacing-lattice class (row % spacing, col % spacing) holding the most water."""
-    classes = (water_cells[:, 0] % spacing) * spacing + water_cells[:, 1] % spacing
-    best = np.bincount(classes, minlength=spacing * spacing).argmax()
-    return water_cells[classes == best]
+def lattice_cells(moves: MoveTable, water_cells: np.ndarray) -> np.ndarray:
+    """The water cells of the largest part of the lattice of whole moves: from any of them, every other is reachable.
+
+    A whole move keeps a cell's class (row, col) mod movement_length, and a channel narrower than
+    one move can split a class further, so parts are found by propagating the smallest index
+    along complete moves (which are symmetric) until nothing changes.
+    """
+    index = np.full(moves.complete.shape[:2], -1, dtype=np.int64)
+    index[water_cells[:, 0], water_cells[:, 1]] = np.arange(len(water_cells))
+    landing = moves.landing[water_cells[:, 0], water_cells[:, 1]].astype(np.int64)  # (M, 8, 2)
+    complete = moves.complete[water_cells[:, 0], water_cells[:, 1]]
+    label = np.arange(len(water_cells))
+    hop = np.where(complete, index[landing[..., 0], landing[..., 1]], label[:, None])  # (M, 8): itself where blocked
+    while True:
+        lower = np.minimum(label, label[hop].min(axis=1))
+        lower = lower[lower]  # jump to the label's own label: still a cell of the same part
+        if (lower == label).all():
+            return water_cells[label == np.bincount(label).argmax()]
+        label = lower

@@ -56,10 +56,10 @@ class VecPatrolEnv:
         self.height, self.width = self.mask.shape
         self.water_flat = np.flatnonzero(self.mask.ravel())
         self.water_cells = np.argwhere(self.mask)
-        self.start_cells = lattice_cells(self.water_cells, cfg.movement_length) if cfg.start_lattice else self.water_cells
+        self.moves = build_move_table(self.mask, cfg.movement_length)
+        self.start_cells = lattice_cells(self.moves, self.water_cells) if cfg.start_lattice else self.water_cells
         self.navigation = (self.mask * 255).astype(np.uint8)
         self._tau_map = (self.mask * cfg.tau).astype(np.float32)
-        self.moves = build_move_table(self.mask, cfg.movement_length)
         self.neighbourhood = build_neighbourhood(self.mask, cfg.kappa, cfg.coverage)
         self.channels = CHANNELS[cfg.observation]
         self.max_steps = int(np.ceil(cfg.max_distance / cfg.movement_length)) * 2

@@ -71,11 +71,8 @@ def test_planner_is_safe_over_episodes(name, p):
     env = _env(p)
     if env is None:
         return
-    try:
-        policy = make_planner(name, env, seed=p["seed"] % 100, vrp_time_limit_s=0.05)
-        _run(env, policy)
-    except ValueError as err:  # VRP: random starts split by an island or a channel from agent 0's lattice
-        assert name == "vrp" and "not reachable by whole moves" in str(err)
+    policy = make_planner(name, env, seed=p["seed"] % 100, vrp_time_limit_s=0.05)
+    _run(env, policy)
 
 
 @SETTINGS
@@ -111,3 +108,29 @@ def test_unknown_planner_lists_the_names():
     env = make_env(np.pad(np.ones((6, 6), bool), 1), batch=1, n_agents=1)
     with pytest.raises(ValueError, match="greedy, vrp, lawnmower, nrpp"):
         make_planner("astar", env)
+
+
+def _channel_lake() -> np.ndarray:
+    """Two basins joined along row 14 by a channel one cell wide, narrower than a move of 2 cells.
+
+    The lattice class with the most water (odd rows, even columns) cannot cross it, so it falls in
+    two parts; a class of even rows crosses along the channel.
+    """
+    mask = np.zeros((31, 40), dtype=bool)
+    mask[1:30, 1:16] = True
+    mask[1:30, 24:39] = True
+    mask[14, 16:24] = True
+    return mask
+
+
+@pytest.mark.parametrize("name", [*PLANNERS, "random"])
+@pytest.mark.parametrize("lake", ["channel", "islands"])
+def test_every_policy_runs_where_the_lattice_splits(name, lake):
+    """Random starts share one part of the move lattice, so every method plays whole episodes there."""
+    from distpatrol.evaluation.policies import resolve_policy
+
+    mask = _channel_lake() if lake == "channel" else random_lake(5, (40, 40), n_islands=3).mask
+    for seed in range(3):
+        env = make_env(mask, seed=seed, batch=4, n_agents=4, movement_length=2, max_distance=30.0)
+        env.reset()
+        _run(env, resolve_policy(name, env, seed=seed, vrp_time_limit_s=0.05))
