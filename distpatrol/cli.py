@@ -39,8 +39,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     ev = sub.add_parser("evaluate", help="paired evaluation of policies and planners (Tables 8-9, Figs. 10-14)", formatter_class=_formatter)
     _add_config_args(ev)
-    ev.add_argument("--policy", action="append", required=True, help="checkpoint|run folder|greedy|vrp|lawnmower|nrpp|random; repeat or comma-separate to compare")
-    ev.add_argument("--estimator", default=None, help="importance estimator (overrides env.estimator)")
+    ev.add_argument("--policy", action="append", required=True, help="checkpoint|run folder|pretrained:NAME|greedy|vrp|lawnmower|nrpp|random; repeat or comma-separate to compare")
+    ev.add_argument("--estimator", default=None, help="importance estimator (overrides env.estimator; None: the one a pretrained policy trained with, else the config's)")
     ev.add_argument("--benchmark", default=None, choices=("shekel", "algae_bloom"), help="ground truth (overrides env.benchmark)")
     ev.add_argument("--episodes", type=int, default=None, help="episodes per method (default: evaluate.episodes)")
     ev.add_argument("--fleet-size", type=int, default=None, help="evaluate with this many agents (the policy may have trained with another)")
@@ -271,12 +271,12 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from distpatrol.config.load import with_overrides
-    from distpatrol.launch.evaluate import evaluate
+    from distpatrol.launch.evaluate import evaluate, trained_estimator
 
     cfg = _load(args)
-    extra = [f"env.estimator={args.estimator}"] * bool(args.estimator) + [f"env.benchmark={args.benchmark}"] * bool(args.benchmark)
-    cfg = with_overrides(cfg, extra)
     methods = [m for spec in args.policy for m in spec.split(",") if m]
+    estimator = [f"env.estimator={args.estimator}"] if args.estimator else trained_estimator(methods)
+    cfg = with_overrides(cfg, estimator + [f"env.benchmark={args.benchmark}"] * bool(args.benchmark))
     out = _run_folder(cfg, args.out, "evaluate")
     summary = evaluate(cfg, methods, out, episodes=args.episodes, fleet_size=args.fleet_size)
     print((out / "summary.md").read_text())
@@ -606,11 +606,12 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the `distpatrol` console script."""
     from distpatrol.env.fleet import FleetPlacementError
     from distpatrol.maps import MapError
+    from distpatrol.pretrained import PretrainedError
 
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ConfigError, MapError, FleetPlacementError) as err:
+    except (ConfigError, MapError, FleetPlacementError, PretrainedError) as err:
         print(f"distpatrol: error: {err}", file=sys.stderr)
         return 2
 

@@ -6,22 +6,23 @@ from pathlib import Path
 
 from distpatrol.agents.random_safe import RandomSafePolicy
 from distpatrol.core import Policy
+from distpatrol.pretrained import PREFIX, is_pretrained
 
 #: Planner baselines of distpatrol.agents.heuristics.
 PLANNERS = ("greedy", "vrp", "lawnmower", "nrpp")
 #: Exploration of the "random" baseline: a random safe action with this probability, else keep heading.
 RANDOM_EPSILON = 0.3
 #: The specs resolve_policy accepts, for error messages.
-ACCEPTED = f"'random', a planner ({', '.join(PLANNERS)}), or an existing checkpoint file or run folder"
+ACCEPTED = f"'random', a planner ({', '.join(PLANNERS)}), pretrained:NAME, or an existing checkpoint file or run folder"
 
 
 def spec_kind(spec: str) -> str:
-    """'random', 'planner' or 'checkpoint'; ValueError listing the accepted specs otherwise."""
+    """'random', 'planner' or 'checkpoint' (a shipped one too); ValueError listing the accepted specs otherwise."""
     if spec == "random":
         return "random"
     if spec in PLANNERS:
         return "planner"
-    if spec and Path(spec).exists():
+    if is_pretrained(spec) or (spec and Path(spec).exists()):
         return "checkpoint"
     raise ValueError(f"unknown method {spec!r}: expected {ACCEPTED}")
 
@@ -41,12 +42,14 @@ def resolve_policy(spec: str, env, *, seed: int, vrp_time_limit_s: float) -> Pol
         from distpatrol.agents.dqn.policy import QPolicy
     except ImportError as e:
         raise ImportError(f"checkpoint {spec!r} needs distpatrol.agents.dqn.policy, which failed to import: {e}") from e
-    return QPolicy.from_checkpoint(Path(spec), env, device="auto")
+    return QPolicy.from_checkpoint(spec, env, device="auto")
 
 
 def method_label(spec: str, estimator: str) -> str:
     """Table label of a method spec with its importance estimator: 'greedy+myopic', 'drl:<run>+myopic'."""
     if spec_kind(spec) != "checkpoint":
         return f"{spec}+{estimator}"
+    if is_pretrained(spec):
+        return f"drl:{spec[len(PREFIX):]}+{estimator}"
     path = Path(spec)
     return f"drl:{path.stem if path.is_file() else path.name}+{estimator}"

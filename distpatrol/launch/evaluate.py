@@ -21,6 +21,7 @@ from distpatrol.evaluation.runner import MethodLog, run_paired
 from distpatrol.evaluation.stats import SUMMARY_METRICS, coverage_density, step_curve, summarise, wilcoxon_table
 from distpatrol.launch.envs import make_vec_env
 from distpatrol.maps import load_lake
+from distpatrol.pretrained import PretrainedError, is_pretrained, pretrained_info
 from distpatrol.viz.tables import write_rows
 
 #: Columns of steps.csv: one row per method, episode and step (0 = at reset) while the episode runs.
@@ -115,6 +116,25 @@ def evaluate(
     summary = _finite(summary)
     (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
     return summary
+
+
+def trained_estimator(methods: Sequence[str]) -> list[str]:
+    """Overrides setting the estimator the shipped policies among `methods` trained with ([] when none is shipped).
+
+    PretrainedError when they trained with different ones: then --estimator must choose.
+    """
+    found = {}
+    for spec in methods:
+        if is_pretrained(spec):
+            info = pretrained_info(spec, "policy")
+            found.setdefault((info["estimator"], info.get("estimator_weights", "")), []).append(spec)
+    if len(found) > 1:
+        said = "; ".join(f"{', '.join(specs)}: {est} {weights}".rstrip() for (est, weights), specs in found.items())
+        raise PretrainedError(f"the shipped policies trained with different estimators ({said}): choose one with --estimator")
+    if not found:
+        return []
+    ((estimator, weights),) = found
+    return [f"env.estimator={estimator}"] + [f"env.estimator_weights={weights}"] * bool(weights)
 
 
 def _title(cfg: ExperimentConfig) -> str:

@@ -10,6 +10,7 @@ from safetensors import SafetensorError, safe_open
 from safetensors.torch import save_file
 
 from distpatrol.models.vae_unet import VAEUNet
+from distpatrol.pretrained import resolve_weights
 
 #: Marks a distpatrol VAE-UNet file (and its layout version) in the safetensors header.
 FORMAT = "distpatrol-vae-unet/1"
@@ -36,7 +37,7 @@ def load_vae(path: Path, device: str | torch.device = "cpu") -> tuple[VAEUNet, d
         FileNotFoundError: no file at `path`.
         ValueError: not a VAE-UNet file, or weights that do not fit its width (the message names the key).
     """
-    path = Path(path)
+    path = resolve_weights(path, "vae")
     if not path.is_file():
         raise FileNotFoundError(f"no VAE-UNet weights at {path}")
     try:

@@ -10,6 +10,7 @@ import torch
 from distpatrol.agents.dqn.networks import DuelingQNetwork, resolve_device
 from distpatrol.agents.dqn.weights import POLICY_FILE, load_network
 from distpatrol.env.moves import N_ACTIONS
+from distpatrol.pretrained import resolve_weights
 
 
 class QPolicy:
@@ -32,7 +33,7 @@ class QPolicy:
     def from_checkpoint(cls, path: str | Path, env, device: str = "auto") -> QPolicy:
         """Greedy policy from a checkpoint folder, a run folder (its latest checkpoint) or a policy file."""
         dev = resolve_device(device)
-        net, meta = load_network(find_policy_file(Path(path)), dev)
+        net, meta = load_network(find_policy_file(resolve_weights(path, "policy")), dev)
         expected = (len(env.channels), env.height, env.width)
         if tuple(net.input_shape) != expected or meta.get("layout", env.cfg.observation) != env.cfg.observation:
             raise ValueError(

@@ -1,0 +1,93 @@
+"""Shipped models: `pretrained:NAME` resolves to verified weights everywhere a path is taken; a bad one is one line, exit 2."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from distpatrol import pretrained
+from distpatrol.pretrained import PretrainedError, pretrained_info, resolve_weights, ship, shipped
+from distpatrol.testing.envs import make_env
+
+
+@pytest.fixture
+def shelf(tmp_path, monkeypatch):
+    """An empty shelf of shipped models in place of the package's."""
+    monkeypatch.setattr(pretrained, "ROOT", tmp_path / "weights")
+    return tmp_path / "weights"
+
+
+@pytest.fixture
+def open_lake():
+    mask = np.zeros((30, 30), dtype=bool)
+    mask[1:-1, 1:-1] = True
+    return mask
+
+
+def _ship_policy(env, shelf, name="lake-myopic", **info):
+    from distpatrol.agents.dqn.networks import DuelingQNetwork
+    from distpatrol.agents.dqn.weights import POLICY_FILE, save_network
+
+    net = DuelingQNetwork(len(env.channels), env.height, env.width, "fast")
+    file = save_network(net, shelf.parent / POLICY_FILE, layout=env.cfg.observation)
+    return ship(name, file, {"kind": "policy", "estimator": "myopic", **info})
+
+
+def test_a_shipped_policy_loads_by_name(shelf, open_lake):
+    from distpatrol.agents.dqn.policy import QPolicy
+    from distpatrol.evaluation.policies import method_label, resolve_policy
+
+    env = make_env(open_lake, batch=2, n_agents=2)
+    _ship_policy(env, shelf, command="distpatrol train ...", figures={"score": 0.25})
+    assert shipped() == ["lake-myopic"] and shipped("vae") == []
+    assert pretrained_info("pretrained:lake-myopic", "policy")["figures"] == {"score": 0.25}
+    policy = resolve_policy("pretrained:lake-myopic", env, seed=0, vrp_time_limit_s=0.1)
+    assert isinstance(policy, QPolicy)
+    env.reset()
+    assert policy.act(env).shape == (2, 2)
+    assert method_label("pretrained:lake-myopic", "myopic") == "drl:lake-myopic+myopic"
+
+
+def test_unknown_name_lists_the_shipped_ones(shelf, open_lake):
+    _ship_policy(make_env(open_lake, batch=1, n_agents=1), shelf)
+    with pytest.raises(PretrainedError, match=r"pretrained:nope: no such pretrained model; shipped: lake-myopic"):
+        resolve_weights("pretrained:nope", "policy")
+    with pytest.raises(PretrainedError, match="no such pretrained model"):
+        resolve_weights("pretrained:../weights", "policy")
+
+
+def test_a_damaged_or_mismatched_model_is_refused(shelf, open_lake):
+    folder = _ship_policy(make_env(open_lake, batch=1, n_agents=1), shelf)
+    with pytest.raises(PretrainedError, match="is a policy model, not a vae"):
+        resolve_weights("pretrained:lake-myopic", "vae")
+    weights = folder / "policy.safetensors"
+    weights.write_bytes(weights.read_bytes()[:-10])
+    with pytest.raises(PretrainedError, match=r"pretrained:lake-myopic: damaged: .*policy.safetensors: its size or sha256 differs"):
+        resolve_weights("pretrained:lake-myopic", "policy")
+
+
+def test_a_plain_path_passes_through(tmp_path):
+    assert resolve_weights(tmp_path / "x.safetensors", "vae") == tmp_path / "x.safetensors"
+    assert resolve_weights("runs/a/vae.safetensors", "vae").name == "vae.safetensors"
+
+
+def test_evaluate_takes_the_estimator_a_policy_trained_with(shelf, open_lake):
+    from distpatrol.launch.evaluate import trained_estimator
+
+    env = make_env(open_lake, batch=1, n_agents=1)
+    _ship_policy(env, shelf, name="a-vae", estimator="vae_unet", estimator_weights="pretrained:vae-a")
+    _ship_policy(env, shelf, name="a-myopic")
+    assert trained_estimator(["greedy", "pretrained:a-vae"]) == ["env.estimator=vae_unet", "env.estimator_weights=pretrained:vae-a"]
+    assert trained_estimator(["pretrained:a-myopic", "nrpp"]) == ["env.estimator=myopic"]
+    assert trained_estimator(["greedy"]) == []
+    with pytest.raises(PretrainedError, match="different estimators .*choose one with --estimator"):
+        trained_estimator(["pretrained:a-vae", "pretrained:a-myopic"])
+
+
+def test_cli_says_one_line_and_exits_2(shelf, capsys):
+    from distpatrol.cli import main
+
+    code = main(["evaluate", "--config", "configs/smoke.yaml", "--policy", "pretrained:missing,greedy", "--episodes", "1"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert err == ["distpatrol: error: pretrained:missing: no such pretrained model; shipped: none"]
