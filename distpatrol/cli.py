@@ -8,7 +8,7 @@ import sys
 from datetime import datetime
 from pathlib import Path
 
-from distpatrol.config.errors import ConfigError
+from distpatrol.errors import InputError
 
 OVERRIDES_HELP = "dotted KEY=VALUE overrides, e.g. env.n_agents=6 env.benchmark=algae_bloom (see `distpatrol config describe`)"
 
@@ -41,7 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_args(ev)
     ev.add_argument("--policy", action="append", required=True, help="checkpoint|run folder|pretrained:NAME|greedy|vrp|lawnmower|nrpp|random; repeat or comma-separate to compare")
     ev.add_argument("--estimator", default=None, help="importance estimator (overrides env.estimator; None: the one a pretrained policy trained with, else the config's)")
-    ev.add_argument("--benchmark", default=None, choices=("shekel", "algae_bloom"), help="ground truth (overrides env.benchmark)")
+    ev.add_argument("--benchmark", default=None, choices=("shekel", "algae_bloom", "algae_bloom_dynamic"), help="ground truth (overrides env.benchmark and env.dynamic)")
     ev.add_argument("--episodes", type=int, default=None, help="episodes per method (default: evaluate.episodes)")
     ev.add_argument("--fleet-size", type=int, default=None, help="evaluate with this many agents (the policy may have trained with another)")
     ev.add_argument("-o", "--out", type=Path, default=None, help="output folder (default: <run.out_dir>/evaluate/<timestamp>)")
@@ -271,12 +271,16 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from distpatrol.config.load import with_overrides
+    from distpatrol.importance.missions import BENCHMARKS
     from distpatrol.launch.evaluate import evaluate, trained_estimator
 
     cfg = _load(args)
     methods = [m for spec in args.policy for m in spec.split(",") if m]
-    estimator = [f"env.estimator={args.estimator}"] if args.estimator else trained_estimator(methods)
-    cfg = with_overrides(cfg, estimator + [f"env.benchmark={args.benchmark}"] * bool(args.benchmark))
+    extra = [f"env.estimator={args.estimator}"] if args.estimator else trained_estimator(methods)
+    if args.benchmark:
+        name, dynamic = BENCHMARKS[args.benchmark]
+        extra += [f"env.benchmark={name}", f"env.dynamic={str(dynamic).lower()}"]
+    cfg = with_overrides(cfg, extra)
     out = _run_folder(cfg, args.out, "evaluate")
     summary = evaluate(cfg, methods, out, episodes=args.episodes, fleet_size=args.fleet_size)
     print((out / "summary.md").read_text())
@@ -604,14 +608,10 @@ def _cmd_vae_tune(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `distpatrol` console script."""
-    from distpatrol.env.fleet import FleetPlacementError
-    from distpatrol.maps import MapError
-    from distpatrol.pretrained import PretrainedError
-
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ConfigError, MapError, FleetPlacementError, PretrainedError) as err:
+    except InputError as err:
         print(f"distpatrol: error: {err}", file=sys.stderr)
         return 2
 

@@ -6,6 +6,7 @@ import json
 import shutil
 from pathlib import Path
 
+from distpatrol.errors import InputError
 from distpatrol.sealed import SealError, verify_sealed, write_sealed
 
 PREFIX = "pretrained:"
@@ -16,7 +17,7 @@ INFO_FILE = "info.json"
 KINDS = ("policy", "vae")
 
 
-class PretrainedError(ValueError):
+class PretrainedError(InputError):
     """An unknown, damaged or mismatched pretrained model; the message names it."""
 
 

@@ -13,12 +13,14 @@ import shutil
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
+from distpatrol.errors import InputError
+
 MANIFEST_FILE = "manifest.json"
 #: Prefix of the folders a sealed folder is written in before it is renamed into place.
 PARTIAL = ".partial-"
 
 
-class SealError(ValueError):
+class SealError(InputError):
     """A sealed folder that is incomplete or altered; the message names the folder and the file."""
 
 
@@ -76,6 +78,12 @@ def verify_sealed(folder: Path, required: Iterable[str] = ()) -> None:
             raise SealError(f"{folder}: {name} is missing")
         if path.stat().st_size != entry["bytes"] or _sha256(path) != entry["sha256"]:
             raise SealError(f"{path}: its size or sha256 differs from the manifest (truncated or altered)")
+
+
+def verify_folder(folder: Path) -> None:
+    """verify_sealed for a folder that holds a manifest (a sealed one); a folder without one is not sealed and passes."""
+    if (Path(folder) / MANIFEST_FILE).is_file():
+        verify_sealed(folder)
 
 
 def fsync(path: Path) -> None:

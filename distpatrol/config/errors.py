@@ -1,7 +1,9 @@
 """The errors of configuration loading and validation."""
 
+from distpatrol.errors import InputError
 
-class ConfigError(ValueError):
+
+class ConfigError(InputError):
     """An invalid configuration value, naming its dotted key and where it came from."""
 
     def __init__(self, key: str, message: str, source: str = "") -> None:

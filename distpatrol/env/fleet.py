@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from distpatrol.env.moves import MoveTable
+from distpatrol.errors import InputError
 
 
-class FleetPlacementError(ValueError):
+class FleetPlacementError(InputError):
     """The fleet cannot be placed on this lake as asked."""
 
 

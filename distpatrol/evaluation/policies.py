@@ -6,6 +6,7 @@ from pathlib import Path
 
 from distpatrol.agents.random_safe import RandomSafePolicy
 from distpatrol.core import Policy
+from distpatrol.errors import InputError
 from distpatrol.pretrained import PREFIX, is_pretrained
 
 #: Planner baselines of distpatrol.agents.heuristics.
@@ -24,7 +25,7 @@ def spec_kind(spec: str) -> str:
         return "planner"
     if is_pretrained(spec) or (spec and Path(spec).exists()):
         return "checkpoint"
-    raise ValueError(f"unknown method {spec!r}: expected {ACCEPTED}")
+    raise InputError(f"unknown method {spec!r}: expected {ACCEPTED}")
 
 
 def resolve_policy(spec: str, env, *, seed: int, vrp_time_limit_s: float) -> Policy:

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from distpatrol.config.schema import BenchmarkConfig, EnvConfig, ExperimentConfig
+from distpatrol.errors import InputError
 from distpatrol.importance.files import load_array, save_array, sha256, write_json
 from distpatrol.importance.missions import BENCHMARKS, dataset_env_config, mission_env, record_missions, snapshot_steps
 from distpatrol.maps import Lake, load_lake
@@ -35,7 +36,7 @@ MANIFEST = "manifest.json"
 ARRAYS = ("visited", "samples", "truth")
 
 
-class DatasetError(ValueError):
+class DatasetError(InputError):
     """A dataset folder that cannot be written or read as asked (other settings, a damaged or unfinished folder)."""
 
 

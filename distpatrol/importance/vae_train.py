@@ -16,6 +16,7 @@ import torch
 
 from distpatrol.config.load import dump_config
 from distpatrol.config.schema import ExperimentConfig
+from distpatrol.errors import InputError
 from distpatrol.importance.dataset_split import DatasetSplit
 from distpatrol.importance.files import write_atomic, write_json
 from distpatrol.importance.optimizer_state import load_optimizer, save_optimizer
@@ -35,7 +36,7 @@ EXAMPLES = "examples.png"
 COLUMNS = ("epoch", "loss", "recon", "kl", "perceptual", "val_mse", "lr", "seconds", "samples_per_s")
 
 
-class TrainingError(ValueError):
+class TrainingError(InputError):
     """A run folder that cannot be continued with the given settings."""
 
 

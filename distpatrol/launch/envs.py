@@ -5,6 +5,7 @@ from __future__ import annotations
 from distpatrol.benchmarks import configured_ground_truth
 from distpatrol.config.schema import BenchmarkConfig, EnvConfig
 from distpatrol.env.patrolling import VecPatrolEnv
+from distpatrol.errors import InputError
 from distpatrol.maps import load_lake
 from distpatrol.models.registry import estimator_options, make_estimator
 
@@ -20,7 +21,7 @@ def make_vec_env(env: EnvConfig, bench: BenchmarkConfig | None = None, *, seed: 
 
         model, info = load_vae(env.estimator_weights)
         if tuple(info.get("map_shape", lake.mask.shape)) != lake.mask.shape:
-            raise ValueError(
+            raise InputError(
                 f"env.estimator_weights: {env.estimator_weights} was trained on {info['map_shape']} maps, "
                 f"the lake {env.map!r} is {list(lake.mask.shape)}"
             )

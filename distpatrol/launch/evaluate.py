@@ -20,6 +20,7 @@ from distpatrol.evaluation.policies import method_label, resolve_policy
 from distpatrol.evaluation.runner import MethodLog, run_paired
 from distpatrol.evaluation.stats import SUMMARY_METRICS, coverage_density, step_curve, summarise, wilcoxon_table
 from distpatrol.launch.envs import make_vec_env
+from distpatrol.errors import InputError
 from distpatrol.maps import load_lake
 from distpatrol.pretrained import PretrainedError, is_pretrained, pretrained_info
 from distpatrol.viz.tables import write_rows
@@ -44,9 +45,12 @@ def evaluate(
     *,
     episodes: int | None = None,
     fleet_size: int | None = None,
-    log: TextIO = sys.stderr,
+    log: TextIO | None = None,
 ) -> dict:
-    """Paired episodes of every method written to `out` as CSVs, tables, PNGs and config; returns summary.json."""
+    """Paired episodes of every method written to `out` as CSVs, tables, PNGs and config; returns summary.json.
+
+    Progress goes to `log` (the standard error stream of the moment when None).
+    """
     # fleet_size overrides env.n_agents: the shared egocentric network trained with 4 agents patrols with 2..8
     from distpatrol.viz.evaluation import render_density, render_finals, render_mission
 
@@ -58,10 +62,7 @@ def evaluate(
     cfg = with_overrides(cfg, overrides)
     specs = {method_label(m, cfg.env.estimator): m for m in methods}
     if len(specs) != len(methods):
-        raise ValueError(f"methods must have distinct labels, got {list(methods)}")
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "config.yaml").write_text(dump_config(cfg))
+        raise InputError(f"--policy: methods must have distinct labels, got {list(methods)}")
     ev = cfg.evaluate
 
     def make_env(batch: int):
@@ -70,9 +71,16 @@ def evaluate(
     def make_policy(label: str, env):
         return resolve_policy(specs[label], env, seed=ev.seed, vrp_time_limit_s=ev.vrp_time_limit_s)
 
+    probe = make_env(1)  # every method built once first: a bad map, weights file or checkpoint writes nothing
+    for label in specs:
+        make_policy(label, probe)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.yaml").write_text(dump_config(cfg))
+
     logs = run_paired(
         make_env, make_policy, list(specs), episodes=ev.episodes, seed=ev.seed, batch=cfg.env.batch,
-        progress=lambda line: print(f"[evaluate] {line}", file=log, flush=True),
+        progress=lambda line: print(f"[evaluate] {line}", file=log or sys.stderr, flush=True),
     )
     mask = load_lake(cfg.env.map, cell_size_m=cfg.env.cell_size_m).mask
     title = _title(cfg)

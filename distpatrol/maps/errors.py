@@ -5,8 +5,10 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from distpatrol.errors import InputError
 
-class MapError(ValueError):
+
+class MapError(InputError):
     """A map file or map specification that cannot be turned into a lake."""
 
 

@@ -9,8 +9,10 @@ import torch
 from safetensors import SafetensorError, safe_open
 from safetensors.torch import save_file
 
+from distpatrol.errors import InputError, MissingFileError
 from distpatrol.models.vae_unet import VAEUNet
 from distpatrol.pretrained import resolve_weights
+from distpatrol.sealed import verify_folder
 
 #: Marks a distpatrol VAE-UNet file (and its layout version) in the safetensors header.
 FORMAT = "distpatrol-vae-unet/1"
@@ -34,28 +36,30 @@ def load_vae(path: Path, device: str | torch.device = "cpu") -> tuple[VAEUNet, d
     """The model in a file written by `save_vae`, in eval mode, with its `info`.
 
     Raises:
-        FileNotFoundError: no file at `path`.
-        ValueError: not a VAE-UNet file, or weights that do not fit its width (the message names the key).
+        MissingFileError: no file at `path` (a FileNotFoundError).
+        InputError: not a VAE-UNet file, weights that do not fit its width (the message names the key), or a
+            sealed folder (a checkpoint, a shipped model) whose manifest the file no longer matches.
     """
     path = resolve_weights(path, "vae")
     if not path.is_file():
-        raise FileNotFoundError(f"no VAE-UNet weights at {path}")
+        raise MissingFileError(f"no VAE-UNet weights at {path}")
+    verify_folder(path.parent)
     try:
         with safe_open(str(path), framework="pt") as f:
             meta = dict(f.metadata() or {})
             tensors = {k: f.get_tensor(k) for k in f.keys()}
     except SafetensorError as exc:
-        raise ValueError(f"{path}: not a safetensors file ({exc})") from exc
+        raise InputError(f"{path}: not a safetensors file ({exc})") from exc
     if meta.get("format") != FORMAT:
-        raise ValueError(f"{path}: not a distpatrol VAE-UNet file (format {meta.get('format')!r}, expected {FORMAT!r})")
+        raise InputError(f"{path}: not a distpatrol VAE-UNet file (format {meta.get('format')!r}, expected {FORMAT!r})")
     model = VAEUNet(width=int(meta["width"]))
     expected = model.state_dict()
     for key in sorted(expected.keys() | tensors.keys()):
         if key not in tensors:
-            raise ValueError(f"{path}: missing tensor {key!r}")
+            raise InputError(f"{path}: missing tensor {key!r}")
         if key not in expected:
-            raise ValueError(f"{path}: unexpected tensor {key!r}")
+            raise InputError(f"{path}: unexpected tensor {key!r}")
         if tensors[key].shape != expected[key].shape:
-            raise ValueError(f"{path}: {key!r} has shape {tuple(tensors[key].shape)}, expected {tuple(expected[key].shape)}")
+            raise InputError(f"{path}: {key!r} has shape {tuple(tensors[key].shape)}, expected {tuple(expected[key].shape)}")
     model.load_state_dict(tensors)
     return model.to(device).eval(), json.loads(meta["info"])

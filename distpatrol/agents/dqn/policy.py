@@ -10,6 +10,7 @@ import torch
 from distpatrol.agents.dqn.networks import DuelingQNetwork, resolve_device
 from distpatrol.agents.dqn.weights import POLICY_FILE, load_network
 from distpatrol.env.moves import N_ACTIONS
+from distpatrol.errors import InputError, MissingFileError
 from distpatrol.pretrained import resolve_weights
 
 
@@ -36,7 +37,7 @@ class QPolicy:
         net, meta = load_network(find_policy_file(resolve_weights(path, "policy")), dev)
         expected = (len(env.channels), env.height, env.width)
         if tuple(net.input_shape) != expected or meta.get("layout", env.cfg.observation) != env.cfg.observation:
-            raise ValueError(
+            raise InputError(
                 f"{path}: the network takes {meta.get('layout')} planes {tuple(net.input_shape)}, "
                 f"but the environment makes {env.cfg.observation} planes {expected}"
             )
@@ -75,5 +76,5 @@ def find_policy_file(path: Path) -> Path:
     found = (p for p in path.glob(f"**/{POLICY_FILE}") if not any(part.startswith(".") for part in p.relative_to(path).parts))
     candidates = sorted(found, key=lambda p: p.stat().st_mtime)
     if not candidates:
-        raise FileNotFoundError(f"no {POLICY_FILE} under {path}")
+        raise MissingFileError(f"no {POLICY_FILE} under {path}")
     return candidates[-1]
