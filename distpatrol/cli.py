@@ -13,8 +13,26 @@ from distpatrol.errors import InputError
 OVERRIDES_HELP = "dotted KEY=VALUE overrides, e.g. env.n_agents=6 env.benchmark=algae_bloom (see `distpatrol config describe`)"
 
 
+class _DefaultsOnce(argparse.ArgumentDefaultsHelpFormatter):
+    """Appends each option's default to its help, unless the help already says what it is."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        return text if "(default" in text else super()._get_help_string(action)
+
+
 def _formatter(prog: str) -> argparse.HelpFormatter:
-    return argparse.ArgumentDefaultsHelpFormatter(prog, max_help_position=32)
+    return _DefaultsOnce(prog, max_help_position=32)
+
+
+def _version() -> str:
+    """The installed package's version."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("distpatrol")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
 
 
 def _add_config_args(p: argparse.ArgumentParser) -> None:
@@ -29,6 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Distributed actor-learner training and simulation for lake-patrolling ASV fleets.",
         formatter_class=_formatter,
     )
+    parser.add_argument("--version", action="version", version=f"distpatrol {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     train = sub.add_parser("train", help="train the shared DQN fleet policy (backend local or ray)", formatter_class=_formatter)

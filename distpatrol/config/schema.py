@@ -30,7 +30,7 @@ class EnvConfig:
     """The patrolling environment: lake, fleet, idleness, reward and observations (paper §3, §4.4-4.6)."""
 
     map: str = "ypacarai_south"
-    """Lake map: a name under configs/maps/ (ypacarai_south, ypacarai), a .txt/.png/.geojson path, or random:<seed>[:<H>x<W>]."""
+    """Lake map: a shipped name (ypacarai_south, ypacarai) or one under ./configs/maps/, a .txt/.png/.geojson path, or random:<seed>[:<H>x<W>]."""
     cell_size_m: float = param(80.0, gt=0.0)
     """Cell size in metres used to rasterise GeoJSON maps (the paper's scale: 80 m)."""
     n_agents: int = param(4, ge=1, le=64)

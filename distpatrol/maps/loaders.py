@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 
-import distpatrol
 from distpatrol.maps.errors import MapError, read_map_text, require_file
 from distpatrol.maps.geojson import load_geojson
 from distpatrol.maps.lake import Lake
@@ -86,11 +85,13 @@ def load_png(
     return Lake(mask, cell_size_m=cell_size_m, name=name or Path(path).stem)
 
 
+#: The lakes shipped in the package.
+SHIPPED_MAPS = Path(__file__).resolve().parent / "lakes"
+
+
 def map_dirs() -> list[Path]:
-    """Directories searched for named maps: the project's ``configs/maps``, then ``./configs/maps``."""
-    project = Path(distpatrol.__file__).resolve().parents[1] / "configs" / "maps"
-    local = Path.cwd() / "configs" / "maps"
-    return [project] if local.resolve() == project else [project, local]
+    """Directories searched for named maps: the package's lakes, then the user's ``./configs/maps``."""
+    return [SHIPPED_MAPS, Path.cwd() / "configs" / "maps"]
 
 
 def known_maps() -> list[str]:

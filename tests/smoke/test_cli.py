@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -30,6 +31,18 @@ def test_every_subcommand_has_help(command):
 
 def test_help_shows_defaults():
     assert "(default: 1500)" in run("bench", "env", "--help").stdout
+
+
+@pytest.mark.parametrize("command", [("train",), ("evaluate",), ("vae", "train"), ("chaos", "soak")])
+def test_help_states_each_default_once(command):
+    """An option whose help already says its default gets no second "(default: ...)"."""
+    text = " ".join(run(*command, "--help").stdout.split())
+    assert not re.search(r"\(default: [^)]*\) \(default:", text)
+
+
+def test_version():
+    result = run("--version")
+    assert result.returncode == 0 and re.fullmatch(r"distpatrol \d+\.\d+\.\d+\n", result.stdout)
 
 
 def test_simulate_smoke_writes_pictures_and_summary(tmp_path):

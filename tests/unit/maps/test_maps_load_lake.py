@@ -12,7 +12,7 @@ from distpatrol.maps import loaders
 
 @pytest.fixture
 def map_dir(tmp_path, monkeypatch):
-    """A temporary folder standing in for the project's configs/maps."""
+    """A temporary folder standing in for the shipped maps."""
     folder = tmp_path / "maps"
     folder.mkdir()
     monkeypatch.setattr(loaders, "map_dirs", lambda: [folder])
@@ -57,7 +57,7 @@ def test_unknown_name_lists_known_maps(map_dir):
 
 
 def test_local_configs_maps_is_searched(tmp_path, monkeypatch):
-    """``./configs/maps`` relative to the working directory is searched after the project's."""
+    """``./configs/maps`` relative to the working directory is searched after the shipped maps."""
     folder = tmp_path / "configs" / "maps"
     folder.mkdir(parents=True)
     save_text_grid(Lake(np.eye(4, dtype=bool)), folder / "local_only.txt")

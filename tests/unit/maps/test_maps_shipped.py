@@ -7,8 +7,8 @@ import pytest
 
 from distpatrol.maps import load_geojson, load_lake, load_text_grid
 from distpatrol.maps.lake import largest_component_mask
+from distpatrol.maps.loaders import SHIPPED_MAPS as MAPS
 
-MAPS = Path(__file__).resolve().parents[3] / "configs" / "maps"
 AUTHORS_GRID = Path(__file__).resolve().parents[3].parent / "shared" / "reference" / "ypacarai_57x60.txt"
 
 
