@@ -81,6 +81,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     render = sub.add_parser("render", help="draw pictures", formatter_class=_formatter)
     render_sub = render.add_subparsers(dest="render_command", required=True, metavar="WHAT")
+    re_ = render_sub.add_parser("episode", help="one episode of a policy or planner as an animated GIF", formatter_class=_formatter)
+    _add_config_args(re_)
+    re_.add_argument("--policy", required=True, help="one method as evaluate takes it: checkpoint|run folder|pretrained:NAME|greedy|vrp|lawnmower|nrpp|random")
+    re_.add_argument("--estimator", default=None, help="importance estimator (None: the one a pretrained policy trained with, else the config's)")
+    re_.add_argument("--benchmark", default=None, choices=("shekel", "algae_bloom", "algae_bloom_dynamic"), help="ground truth (None keeps the config's)")
+    re_.add_argument("--seed", type=int, default=0, help="episode seed (evaluate's episode i has seed evaluate.seed + i)")
+    re_.add_argument("--fps", type=float, default=10.0, help="frames per second")
+    re_.add_argument("-o", "--out", type=Path, default=Path("episode.gif"), help="GIF to write")
+    re_.set_defaults(func=_cmd_render_episode)
     rb = render_sub.add_parser("benchmark", help="draw a ground-truth field (a strip of frames when dynamic)", formatter_class=_formatter)
     rb.add_argument("--benchmark", choices=("shekel", "algae_bloom"), default="algae_bloom", help="ground truth")
     rb.add_argument("--seed", type=int, default=0, help="episode seed")
@@ -289,21 +298,36 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from distpatrol.config.load import with_overrides
-    from distpatrol.importance.missions import BENCHMARKS
-    from distpatrol.launch.evaluate import evaluate, trained_estimator
+    from distpatrol.launch.evaluate import evaluate
 
-    cfg = _load(args)
     methods = [m for spec in args.policy for m in spec.split(",") if m]
-    extra = [f"env.estimator={args.estimator}"] if args.estimator else trained_estimator(methods)
-    if args.benchmark:
-        name, dynamic = BENCHMARKS[args.benchmark]
-        extra += [f"env.benchmark={name}", f"env.dynamic={str(dynamic).lower()}"]
-    cfg = with_overrides(cfg, extra)
+    cfg = _method_config(args, methods)
     out = _run_folder(cfg, args.out, "evaluate")
     summary = evaluate(cfg, methods, out, episodes=args.episodes, fleet_size=args.fleet_size)
     print((out / "summary.md").read_text())
     return 0 if summary else 1
+
+
+def _method_config(args: argparse.Namespace, methods: list[str]):
+    """The config with --estimator (else the one the shipped policies among `methods` trained with) and --benchmark."""
+    from distpatrol.config.load import with_overrides
+    from distpatrol.importance.missions import BENCHMARKS
+    from distpatrol.launch.evaluate import trained_estimator
+
+    extra = [f"env.estimator={args.estimator}"] if args.estimator else trained_estimator(methods)
+    if args.benchmark:
+        name, dynamic = BENCHMARKS[args.benchmark]
+        extra += [f"env.benchmark={name}", f"env.dynamic={str(dynamic).lower()}"]
+    return with_overrides(_load(args), extra)
+
+
+def _cmd_render_episode(args: argparse.Namespace) -> int:
+    from distpatrol.launch.episode_video import record_episode
+
+    cfg = _method_config(args, [args.policy])
+    result = record_episode(cfg, args.policy, args.out, seed=args.seed, fps=args.fps)
+    print(f"{result['frames']} frames of {args.policy} (episode seed {args.seed}, final score {result['score']:.3f}): {result['file']}")
+    return 0
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:

@@ -19,7 +19,8 @@ from distpatrol.env.moves import N_ACTIONS
 def parallel_env(**cfg) -> LakePatrolEnv:
     """A lake_patrol_v0 ParallelEnv; keyword arguments are env config keys (n_agents=6, benchmark=...).
 
-    `seed` seeds the episode stream; `benchmark_config` may carry a BenchmarkConfig.
+    `seed` seeds the episode stream; `benchmark_config` may carry a BenchmarkConfig; `render_mode="rgb_array"`
+    makes `render()` return the lake as a picture.
     """
     from distpatrol.config.load import with_overrides
     from distpatrol.config.schema import BenchmarkConfig, EnvConfig
@@ -27,9 +28,10 @@ def parallel_env(**cfg) -> LakePatrolEnv:
 
     seed = int(cfg.pop("seed", 0))
     bench = cfg.pop("benchmark_config", None) or BenchmarkConfig()
+    render_mode = cfg.pop("render_mode", None)
     overrides = [f"{key}={json.dumps(value)}" for key, value in cfg.items()] + ["batch=1"]
     env_cfg = with_overrides(EnvConfig(), overrides)
-    return LakePatrolEnv(make_vec_env(env_cfg, bench, seed=seed))
+    return LakePatrolEnv(make_vec_env(env_cfg, bench, seed=seed), render_mode=render_mode)
 
 
 class LakePatrolEnv(ParallelEnv):
@@ -40,15 +42,17 @@ class LakePatrolEnv(ParallelEnv):
     given (a blocked move stops at the shore); use `vec.consensus(values)` for safe joint actions.
     """
 
-    metadata = {"name": "lake_patrol_v0", "render_modes": []}
+    metadata = {"name": "lake_patrol_v0", "render_modes": ["rgb_array"]}
 
-    def __init__(self, vec):
+    def __init__(self, vec, render_mode: str | None = None):
         if vec.batch != 1:
             raise ValueError(f"lake_patrol_v0 wraps one lake, got a batch of {vec.batch}")
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.vec = vec
         self.possible_agents = [f"asv_{i}" for i in range(vec.n_agents)]
         self.agents: list[str] = []
-        self.render_mode = None
+        self.render_mode = render_mode
         self._episode_seed: int | None = None
 
     @functools.lru_cache(maxsize=None)
@@ -94,9 +98,9 @@ class LakePatrolEnv(ParallelEnv):
         s = self.vec.state()
         return np.stack([self.vec.navigation, s.idleness[0], s.estimate[0]])
 
-    def render(self) -> None:
-        """No interactive rendering; see `distpatrol simulate` for pictures."""
-        return None
+    def render(self) -> np.ndarray | None:
+        """With render_mode "rgb_array", the lake as (H', W', 3) uint8: true and estimated importance and the fleet."""
+        return self.vec.frame(0) if self.render_mode == "rgb_array" else None
 
     def close(self) -> None:
         """Nothing to release."""

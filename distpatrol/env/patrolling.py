@@ -11,6 +11,7 @@ from distpatrol.core import Estimator
 from distpatrol.env.consensus import Consensus, safe_consensus
 from distpatrol.env.coverage import build_neighbourhood
 from distpatrol.env.fleet import check_fixed_starts, lattice_cells, random_starts
+from distpatrol.env.frames import lake_frame
 from distpatrol.env.metrics import step_metrics
 from distpatrol.env.moves import build_move_table
 from distpatrol.env.observations import CHANNELS, build_observations, quantise
@@ -194,6 +195,13 @@ class VecPatrolEnv:
             positions=self.positions.copy(),
             active=self.active.copy(),
             trail=self.trail.copy(),
+        )
+
+    def frame(self, lake: int = 0) -> np.ndarray:
+        """RGB picture (uint8) of lake `lake`: true and estimated importance, idleness, the fleet and its trails."""
+        return lake_frame(
+            self.mask, self.ground_truth.field[lake], self.estimator.predict()[lake], self.idleness[lake],
+            self.trail[lake], self.active[lake], self.cfg.w_max,
         )
 
     def observe(self) -> np.ndarray:

@@ -92,3 +92,19 @@ def test_an_unknown_pretrained_model(tmp_path, capsys, spec):
     code, err = _evaluate(capsys, tmp_path / "out", "--policy", spec)
     assert code == 2 and len(err) == 1 and err[0].startswith(f"distpatrol: error: {spec}: no such pretrained model")
     assert not (tmp_path / "out").exists()
+
+
+def test_render_episode_writes_a_gif_of_every_step(tmp_path, capsys):
+    from PIL import Image
+
+    out = tmp_path / "ep.gif"
+    assert main(["render", "episode", "--config", SMOKE, "--policy", "greedy", "--seed", "3", "-o", str(out)]) == 0
+    frames = int(capsys.readouterr().out.split()[0])
+    with Image.open(out) as gif:
+        assert gif.n_frames == frames > 1
+
+
+def test_render_episode_refuses_other_formats(tmp_path, capsys):
+    code = main(["render", "episode", "--config", SMOKE, "--policy", "greedy", "-o", str(tmp_path / "ep.mp4")])
+    assert code == 2
+    assert capsys.readouterr().err.strip() == f"distpatrol: error: -o {tmp_path / 'ep.mp4'}: episodes are written as GIF, give a .gif file"

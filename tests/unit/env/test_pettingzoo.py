@@ -56,3 +56,16 @@ def test_bad_config_key_is_rejected():
 
     with pytest.raises(ConfigError, match="n_agent"):
         lake_patrol_v0.parallel_env(n_agent=3)
+
+
+def test_rgb_array_render_shows_both_fields_and_the_fleet():
+    env = lake_patrol_v0.parallel_env(n_agents=3, benchmark="algae_bloom", render_mode="rgb_array")
+    env.reset(seed=1)
+    first = env.render()
+    h, w = env.vec.mask.shape
+    assert first.dtype == np.uint8 and first.shape == (4 * h, 4 * (2 * w + 1), 3)
+    env.step({a: 2 for a in env.agents})  # everyone east: the trails grow, the picture changes
+    assert not np.array_equal(first, env.render())
+    assert lake_patrol_v0.parallel_env(n_agents=2).render() is None
+    with pytest.raises(ValueError, match="render_mode must be one of"):
+        lake_patrol_v0.parallel_env(n_agents=2, render_mode="human")
