@@ -11,7 +11,8 @@ from pathlib import Path
 from typing import TextIO
 
 from distpatrol.config.schema import ExperimentConfig
-from distpatrol.launch.distributed import TARGETS_FILE, train_distributed
+from distpatrol.launch.distributed import train_distributed
+from distpatrol.metrics.exporter import TARGETS_FILE
 
 #: RSS may grow by at most this fraction once the replay buffer is full.
 RSS_GROWTH_LIMIT = 0.05

@@ -15,7 +15,7 @@ from distpatrol.agents.dqn.networks import DuelingQNetwork
 from distpatrol.agents.dqn.weights import load_weights_bytes
 from distpatrol.config.load import dump_config
 from distpatrol.config.schema import ExperimentConfig
-from distpatrol.launch.local import TrainLog, resumed_log
+from distpatrol.launch.local import TrainLog, open_log
 from distpatrol.launch.progress import Progress
 from distpatrol.launch.ray_backend import RayRoles, node_ip, start_ray, stop_ray, wait
 from distpatrol.launch.signals import StopRequest
@@ -24,10 +24,9 @@ from distpatrol.launch.roles import (
 )
 from distpatrol.launch.wiring import metrics_hosts, plan_connects
 from distpatrol.learner.checkpoint import latest_checkpoint
-from distpatrol.metrics.exporter import MetricsServer, write_targets
+from distpatrol.metrics.exporter import TARGETS_FILE, MetricsServer, write_targets
 from distpatrol.transport.codec import DecodeError
 
-TARGETS_FILE = "prometheus_targets.json"
 
 
 class WeightsFollower:
@@ -73,7 +72,7 @@ def train_distributed(
     out.mkdir(parents=True, exist_ok=True)
     text = dump_config(cfg)
     (out / "config.yaml").write_text(text)
-    record = TrainLog()
+    record = open_log(out) if resume is None else None  # a resumed run's log is cut where its checkpoint was taken
     t = cfg.train
     started_ray = start_ray(cfg, out)
     roles = driver = metrics = None
@@ -91,7 +90,7 @@ def train_distributed(
             if resume is not None:
                 counters = roles.learner.call("restore", str(resume))
                 resume_replay(lambda folder: roles.replay.call("restore", folder, timeout=600), resume, log)
-                record = resumed_log(out, counters["episodes"])
+                record = open_log(out, counters["episodes"])
                 for worker, saved in zip(roles.workers, counters["workers"], strict=False):
                     if saved is not None:  # None: the worker was down at every checkpoint
                         worker.call("restore", saved)
@@ -114,14 +113,14 @@ def train_distributed(
                 stop.event.wait(t.status_every_s)
                 for worker in roles.workers:
                     for ep in worker.try_call("drain_episodes", default=[]):
-                        record.episodes.append({"episode": len(record.episodes) + 1, **ep})
+                        record.add("episodes", {"episode": len(record.episodes) + 1, **ep})
                 done = len(record.episodes)
                 roles.learner.try_call("set_episodes", done)
                 stats = _poll(roles)
                 learner = stats["learner"]
                 loss = roles.learner.try_call("take_loss", default=float("nan"))
                 if np.isfinite(loss):
-                    record.updates.append({"updates": learner["updates"], "episode": done, "loss": loss})
+                    record.add("updates", {"updates": learner["updates"], "episode": done, "loss": loss})
                 failed = roles.failed()
                 for role in failed:
                     role.restarts += 1
@@ -141,9 +140,10 @@ def train_distributed(
                     snapshot = replay_snapshot(str(out / "replay" / PERIODIC_SNAPSHOT), t.replay_snapshots) or snapshot
                     last_snapshot = time.monotonic()
                 if evaluate is not None and done >= next_eval:
-                    record.evaluations.append({"episode": done, "updates": learner["updates"], **evaluate(cfg, follower.current())})
+                    record.add("evaluations", {"episode": done, "updates": learner["updates"], **evaluate(cfg, follower.current())})
                     next_eval += t.eval_every
                 if done >= next_ckpt:
+                    record.live.flush()  # the log never lags a checkpoint a run may resume from
                     saved = roles.learner.try_call("save", str(out / "checkpoints" / f"episode_{done:06d}"), _counters(record, roles, stats))
                     if saved is not None:  # None: the learner is being restarted
                         snapshot_replay(cfg, replay_snapshot, Path(saved))
@@ -161,11 +161,17 @@ def train_distributed(
                 if on_status is not None:
                     for role, method, args in on_status(stats, elapsed) or ():
                         {"replay": roles.replay, "learner": roles.learner}[role].call(method, *args)
+                figures = {
+                    "env_steps_per_s": sum(w["env_steps"] for w in workers) * cfg.env.batch / max(elapsed, 1e-9),
+                    "updates_per_s": learner["updates_per_s"], "replay_size": stats["replay"]["size"],
+                    "epsilon": float(np.mean([w["epsilon"] for w in workers])), "loss": learner["loss"],
+                }
+                if record.live.progress_due():
+                    record.live.progress({"episode": done, "seconds": elapsed, "updates": learner["updates"],
+                                          "vae_loss": learner.get("vae_loss", float("nan")), **figures})
                 progress.update(
-                    done,
-                    env_steps_s=sum(w["env_steps"] for w in workers) * cfg.env.batch / max(elapsed, 1e-9),
-                    updates_s=learner["updates_per_s"], replay=stats["replay"]["size"], lag=lag,
-                    eps=float(np.mean([w["epsilon"] for w in workers])), loss=learner["loss"],
+                    done, env_steps_s=figures["env_steps_per_s"], updates_s=figures["updates_per_s"],
+                    replay=figures["replay_size"], lag=lag, eps=figures["epsilon"], loss=figures["loss"],
                     eval=record.evaluations[-1]["score"] if record.evaluations else float("nan"),
                 )
                 if done >= t.episodes or (cfg.learner.steps and learner["updates"] >= cfg.learner.steps):
@@ -184,6 +190,8 @@ def train_distributed(
             record.final_checkpoint = Path(final)
             snapshot_replay(cfg, replay_snapshot, Path(final))
     finally:
+        if record is not None:
+            record.live.close()
         if driver is not None:
             driver.close()
         if metrics is not None:

@@ -15,6 +15,7 @@ from distpatrol.actors.worker_state import capture_actor, restore_actor
 from distpatrol.config.load import dump_config
 from distpatrol.config.schema import ExperimentConfig
 from distpatrol.launch.progress import Progress
+from distpatrol.launch.run_log import RunLog
 from distpatrol.launch.roles import (
     env_facts,
     make_env_actor,
@@ -25,13 +26,19 @@ from distpatrol.launch.roles import (
     snapshot_replay,
 )
 from distpatrol.launch.signals import StopRequest
+from distpatrol.launch.wiring import metrics_hosts
 from distpatrol.learner.checkpoint import load_checkpoint_arrays
+from distpatrol.metrics.exporter import TARGETS_FILE, MetricsServer, write_targets
 
 
 @dataclass
 class TrainLog:
-    """What the loop records: one row per finished episode, per evaluation and per logged update window."""
+    """What the loop records: one row per finished episode, per evaluation and per logged update window.
 
+    Every row also goes to the run's live log (`RunLog`), which a resumed run continues.
+    """
+
+    live: RunLog
     episodes: list[dict] = field(default_factory=list)
     evaluations: list[dict] = field(default_factory=list)
     updates: list[dict] = field(default_factory=list)
@@ -39,20 +46,20 @@ class TrainLog:
     stopped_by: str | None = None
     """The signal that ended training early (SIGINT, SIGTERM), if any."""
 
+    def add(self, kind: str, row: dict) -> None:
+        """Record `row` in `kind` (episodes, evaluations or updates) and write it to the live log."""
+        getattr(self, kind).append(row)
+        self.live.write(kind, row)
 
-def resumed_log(out: Path, episodes: int) -> TrainLog:
-    """The log of a run being resumed: its train_log.json cut at the checkpoint's episode count (NaN rows if absent)."""
-    path = out / "train_log.json"
-    if path.is_file():
-        saved = json.loads(path.read_text())
-        rows = saved["episodes"][:episodes]
-        if len(rows) == episodes:
-            cut = rows[-1].get("updates", float("inf")) if rows else 0
-            return TrainLog(
-                episodes=rows, evaluations=[e for e in saved["evaluations"] if e["episode"] <= episodes],
-                updates=[u for u in saved["updates"] if u["updates"] <= cut],
-            )
-    return TrainLog(episodes=[{"episode": i + 1, "score": float("nan"), "return": float("nan")} for i in range(episodes)])
+
+def open_log(out: Path, resume_episodes: int | None = None) -> TrainLog:
+    """A new run's log, or a resumed one's: its live log cut at the checkpoint's episode count and kept going."""
+    live = RunLog(out, resume_episodes=resume_episodes)
+    kept = live.kept
+    record = TrainLog(live=live, episodes=kept["episodes"], evaluations=kept["evaluations"], updates=kept["updates"])
+    for missing in range(len(record.episodes) + 1, (resume_episodes or 0) + 1):  # a log lost: only the count is known
+        record.add("episodes", {"episode": missing, "score": float("nan"), "return": float("nan")})
+    return record
 
 
 def train_local(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, evaluate=None, resume: Path | None = None) -> TrainLog:
@@ -69,12 +76,13 @@ def train_local(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, e
     service = make_replay_service(cfg, transport, facts=facts)
     learner = make_learner_actor(cfg, transport, prefetch=0, facts=facts)
     actors = [make_env_actor(cfg, w, transport, facts=facts) for w in range(cfg.train.workers)]
-    record = TrainLog()
     env_steps, credit, exact = 0, 0.0, False
-    if resume is not None:
+    if resume is None:
+        record = open_log(out)
+    else:
         counters = learner.restore(str(resume))
         resume_replay(service.restore, resume, log)
-        record = resumed_log(out, counters["episodes"])
+        record = open_log(out, counters["episodes"])
         env_steps, credit = counters["env_steps"], counters.get("credit", 0.0)
         exact = _restore_workers(actors, counters["workers"], load_checkpoint_arrays(resume))
         if exact:
@@ -87,6 +95,7 @@ def train_local(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, e
         for actor in actors:
             actor.start()
     learner.set_episodes(len(record.episodes))
+    metrics = serve_metrics(cfg, out, {"replay": [service], "learner": [learner], "worker": actors}) if cfg.metrics.enabled else []
     progress = Progress("train", t.episodes, log=log)
     next_eval = (len(record.episodes) // t.eval_every + 1) * t.eval_every
     next_ckpt = (len(record.episodes) // t.checkpoint_every + 1) * t.checkpoint_every
@@ -109,30 +118,44 @@ def train_local(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, e
                             break
                         credit -= 1.0
                     for stats in finished:
-                        record.episodes.append({"episode": len(record.episodes) + 1, "updates": learner.learner.updates, **stats})
+                        record.add("episodes", {"episode": len(record.episodes) + 1, "updates": learner.learner.updates, **stats})
                     learner.set_episodes(len(record.episodes))
                     done = len(record.episodes)
                     updates = learner.learner.updates
                     if learner.loss_window and (updates % 100 == 0 or finished):
-                        record.updates.append({"updates": updates, "episode": done, "loss": learner.take_loss()})
+                        record.add("updates", {"updates": updates, "episode": done, "loss": learner.take_loss()})
                     if evaluate is not None and done >= next_eval:
-                        record.evaluations.append({"episode": done, "updates": updates, **evaluate(cfg, learner.learner.online)})
+                        record.add("evaluations", {"episode": done, "updates": updates, **evaluate(cfg, learner.learner.online)})
                         next_eval += t.eval_every
                 done = len(record.episodes)
                 if done >= next_ckpt:  # after every worker's step, where a resumed run carries on exactly
+                    record.live.flush()  # the log never lags a checkpoint a run may resume from
                     saved = learner.save(str(out / "checkpoints" / f"episode_{done:06d}"), *_counters(record, env_steps, credit, actors))
                     snapshot_replay(cfg, service.snapshot, Path(saved))
                     next_ckpt = (done // t.checkpoint_every + 1) * t.checkpoint_every
                 elapsed = time.perf_counter() - started
+                figures = {
+                    "env_steps_per_s": (env_steps - steps_before) * cfg.env.batch / elapsed,
+                    "updates_per_s": learner.learner.updates / elapsed,
+                    "epsilon": float(np.mean([a.worker.lake_epsilon.mean() for a in actors])),
+                    "loss": record.updates[-1]["loss"] if record.updates else float("nan"),
+                    "replay_size": len(service.buffer),
+                }
+                if record.live.progress_due():
+                    vae_loss = learner.stats().get("vae_loss", float("nan"))
+                    record.live.progress({"episode": len(record.episodes), "seconds": elapsed, "updates": learner.learner.updates,
+                                          "vae_loss": vae_loss, **figures})
                 progress.update(
-                    len(record.episodes), env_steps_s=(env_steps - steps_before) * cfg.env.batch / elapsed,
-                    updates_s=learner.learner.updates / elapsed, eps=float(np.mean([a.worker.lake_epsilon.mean() for a in actors])),
-                    loss=record.updates[-1]["loss"] if record.updates else float("nan"),
-                    eval=record.evaluations[-1]["score"] if record.evaluations else float("nan"), replay=len(service.buffer),
+                    len(record.episodes), env_steps_s=figures["env_steps_per_s"], updates_s=figures["updates_per_s"],
+                    eps=figures["epsilon"], loss=figures["loss"],
+                    eval=record.evaluations[-1]["score"] if record.evaluations else float("nan"), replay=figures["replay_size"],
                 )
         finally:
             progress.update(len(record.episodes), force=True, updates=learner.learner.updates)
             progress.close()
+            record.live.close()
+            for server in metrics:
+                server.close()
             final = Path(learner.save(str(out / "checkpoints" / "final"), *_counters(record, env_steps, credit, actors)))
             snapshot_replay(cfg, service.snapshot, final)
             record.final_checkpoint = final
@@ -140,6 +163,17 @@ def train_local(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, e
             (out / "train_log.json").write_text(json.dumps({**logged, "replay": service.stats()}, indent=1, default=float))
             transport.close()
     return record
+
+
+def serve_metrics(cfg: ExperimentConfig, out: Path, roles: dict[str, list]) -> list[MetricsServer]:
+    """A Prometheus endpoint per role object (name: objects), as backend ray serves them, listed in the run's targets file."""
+    bind, shown = metrics_hosts(cfg)
+    servers = [
+        MetricsServer(name, str(i), role.stats, host=bind, port=0, advertise=shown)
+        for name, group in roles.items() for i, role in enumerate(group)
+    ]
+    write_targets(out / TARGETS_FILE, [server.target for server in servers])
+    return servers
 
 
 def _counters(record: TrainLog, env_steps: int, credit: float, actors) -> tuple[dict, dict]:

@@ -174,6 +174,10 @@ class MetricsServer:
         self.thread.join(timeout=5)
 
 
+#: The run folder's list of scrape targets (a Prometheus file_sd file).
+TARGETS_FILE = "prometheus_targets.json"
+
+
 def write_targets(path: Path, targets: list[dict]) -> Path:
     """Write the scrape targets as a Prometheus file_sd JSON list; returns the path."""
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -37,6 +37,9 @@ def test_sigterm_checkpoints_and_leaves_nothing_behind(tmp_path, ray_processes):
     assert proc.returncode == 0, err.decode()[-3000:]
     assert "SIGTERM" in err.decode()
     assert (out / "checkpoints" / "final" / "state.json").is_file()
+    for name in ("episodes", "progress"):  # the live log, on backend ray too
+        assert len((out / "log" / f"{name}.csv").read_text().splitlines()) > 1, name
+    assert list((out / "log" / "tensorboard").glob("events.out.tfevents.*"))
     for target in json.loads((out / "prometheus_targets.json").read_text()):
         host, port = target["targets"][0].split(":")
         with pytest.raises(ConnectionRefusedError):
