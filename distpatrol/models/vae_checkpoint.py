@@ -6,13 +6,12 @@ import json
 from pathlib import Path
 
 import torch
-from safetensors import SafetensorError, safe_open
 from safetensors.torch import save_file
 
-from distpatrol.errors import InputError, MissingFileError
+from distpatrol.errors import InputError
 from distpatrol.models.vae_unet import VAEUNet
+from distpatrol.models.weights_file import read_weights
 from distpatrol.pretrained import resolve_weights
-from distpatrol.sealed import verify_folder
 
 #: Marks a distpatrol VAE-UNet file (and its layout version) in the safetensors header.
 FORMAT = "distpatrol-vae-unet/1"
@@ -41,15 +40,7 @@ def load_vae(path: Path, device: str | torch.device = "cpu") -> tuple[VAEUNet, d
             sealed folder (a checkpoint, a shipped model) whose manifest the file no longer matches.
     """
     path = resolve_weights(path, "vae")
-    if not path.is_file():
-        raise MissingFileError(f"no VAE-UNet weights at {path}")
-    verify_folder(path.parent)
-    try:
-        with safe_open(str(path), framework="pt") as f:
-            meta = dict(f.metadata() or {})
-            tensors = {k: f.get_tensor(k) for k in f.keys()}
-    except SafetensorError as exc:
-        raise InputError(f"{path}: not a safetensors file ({exc})") from exc
+    tensors, meta = read_weights(path, "VAE-UNet weights")
     if meta.get("format") != FORMAT:
         raise InputError(f"{path}: not a distpatrol VAE-UNet file (format {meta.get('format')!r}, expected {FORMAT!r})")
     model = VAEUNet(width=int(meta["width"]))

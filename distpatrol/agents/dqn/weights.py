@@ -6,12 +6,11 @@ import json
 from pathlib import Path
 
 import torch
-from safetensors import SafetensorError, safe_open
 from safetensors.torch import load, save, save_file
 
 from distpatrol.agents.dqn.networks import DuelingQNetwork
-from distpatrol.errors import InputError, MissingFileError
-from distpatrol.sealed import verify_folder
+from distpatrol.errors import InputError
+from distpatrol.models.weights_file import read_weights
 
 POLICY_FILE = "policy.safetensors"
 
@@ -37,16 +36,7 @@ def save_network(net: DuelingQNetwork, path: Path, *, layout: str, extra: dict |
 
 def load_network(path: Path, device: torch.device) -> tuple[DuelingQNetwork, dict]:
     """Rebuild a network from a file written by save_network; returns it with its metadata."""
-    path = Path(path)
-    if not path.is_file():
-        raise MissingFileError(f"no policy weights at {path}")
-    verify_folder(path.parent)
-    try:
-        with safe_open(str(path), framework="pt") as f:
-            meta = dict(f.metadata() or {})
-            tensors = {k: f.get_tensor(k) for k in f.keys()}
-    except SafetensorError as exc:
-        raise InputError(f"{path}: not a safetensors file ({exc})") from exc
+    tensors, meta = read_weights(path, "policy weights")
     if "preset" not in meta or "input_shape" not in meta:
         raise InputError(f"{path}: not a distpatrol policy file (missing preset/input_shape metadata)")
     channels, height, width = json.loads(meta["input_shape"])
