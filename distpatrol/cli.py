@@ -102,6 +102,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     models = sub.add_parser("models", help="importance models (paper §5.2)", formatter_class=_formatter)
     models_sub = models.add_subparsers(dest="models_command", required=True, metavar="ACTION")
+    ms = models_sub.add_parser("ship", help="seal a trained policy or VAE-UNet into the package as pretrained:NAME", formatter_class=_formatter)
+    ms.add_argument("name", help="the model's name (pretrained:NAME)")
+    ms.add_argument("source", type=Path, help="a run or checkpoint folder (--kind policy) or a vae.safetensors (--kind vae)")
+    ms.add_argument("--kind", choices=("policy", "vae"), required=True, help="what SOURCE holds")
+    ms.add_argument("--config", type=Path, required=True, help="the config.yaml it trained with")
+    ms.add_argument("--command", required=True, help="the exact command that trained it")
+    ms.add_argument("--commit", required=True, help="the commit of the code that trained it")
+    ms.add_argument("--summary", type=Path, default=None, help="an evaluate summary.json: its scores become the model's figures")
+    ms.set_defaults(func=_cmd_models_ship)
     mc = models_sub.add_parser(
         "compare", help="paired RMSE / weighted RMSE of the models on the same NRPP missions (Fig. 7, Tables 4-6, Fig. 8)",
         formatter_class=_formatter,
@@ -319,6 +328,15 @@ def _method_config(args: argparse.Namespace, methods: list[str]):
         name, dynamic = BENCHMARKS[args.benchmark]
         extra += [f"env.benchmark={name}", f"env.dynamic={str(dynamic).lower()}"]
     return with_overrides(_load(args), extra)
+
+
+def _cmd_models_ship(args: argparse.Namespace) -> int:
+    from distpatrol.launch.ship import ship_model
+
+    folder = ship_model(args.name, args.kind, args.source, config=args.config, command=args.command, commit=args.commit,
+                        summary=args.summary)
+    print(f"pretrained:{args.name}: {folder}")
+    return 0
 
 
 def _cmd_render_episode(args: argparse.Namespace) -> int:

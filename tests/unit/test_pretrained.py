@@ -91,3 +91,28 @@ def test_cli_says_one_line_and_exits_2(shelf, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2
     assert err == ["distpatrol: error: pretrained:missing: no such pretrained model; shipped: none"]
+
+
+def test_models_ship_records_how_a_policy_was_made(shelf, open_lake, tmp_path):
+    import json
+
+    from distpatrol.agents.dqn.networks import DuelingQNetwork
+    from distpatrol.agents.dqn.weights import POLICY_FILE, save_network
+    from distpatrol.cli import main
+
+    env = make_env(open_lake, batch=1, n_agents=2)
+    checkpoint = tmp_path / "run" / "checkpoints" / "final"
+    checkpoint.mkdir(parents=True)
+    save_network(DuelingQNetwork(len(env.channels), env.height, env.width, "fast"), checkpoint / POLICY_FILE, layout="paper")
+    config = tmp_path / "run" / "config.yaml"
+    config.write_text("env:\n  benchmark: algae_bloom\n  n_agents: 2\n")
+    summary = tmp_path / "summary.json"
+    summary.write_text(json.dumps({"episodes": 100, "benchmark": "algae_bloom", "dynamic": False,
+                                   "methods": {"greedy+myopic": {"score": {"mean": 0.27}, "r2": {"mean": 0.7}}}}))
+    code = main(["models", "ship", "lake-myopic", str(tmp_path / "run"), "--kind", "policy", "--config", str(config),
+                 "--command", "distpatrol train ...", "--commit", "abc1234", "--summary", str(summary)])
+    assert code == 0
+    info = pretrained_info("pretrained:lake-myopic", "policy")
+    assert (info["estimator"], info["estimator_weights"], info["benchmark"], info["commit"]) == ("myopic", "", "algae_bloom", "abc1234")
+    assert info["config"]["env"]["n_agents"] == 2 and info["figures"]["greedy+myopic"] == {"score": 0.27, "r2": 0.7}
+    assert resolve_weights("pretrained:lake-myopic", "policy").read_bytes() == (checkpoint / POLICY_FILE).read_bytes()
