@@ -11,6 +11,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import shortest_path
 
 from distpatrol.agents.heuristics.preference import EpisodeWatch, act_safely
+from distpatrol.errors import InputError
 
 #: Transit costs are travel distances in cells times this factor, rounded to integers.
 DISTANCE_SCALE = 100
@@ -183,13 +184,13 @@ class VRPPlanner:
 
 
 def _depot_nodes(lattice: Lattice, starts: np.ndarray, spacing: int) -> np.ndarray:
-    """Node index of every start; ValueError for a start off agent 0's lattice or out of its reach."""
+    """Node index of every start; InputError for a start off agent 0's lattice or out of its reach (fixed starts only)."""
     r0, c0 = starts[0]
     nodes = lattice.node_of[starts[:, 0], starts[:, 1]]
     for i, ((r, c), node) in enumerate(zip(starts, nodes)):
         if node < 0 or not np.isfinite(lattice.dist[nodes[0], node]):
             where = "off the lattice of" if node < 0 else "not reachable by whole moves from"
-            raise ValueError(
+            raise InputError(
                 f"VRP: agent {i} starts at cell ({r}, {c}), {where} agent 0's start ({r0}, {c0}) "
                 f"(lattice spacing d_move = {spacing}: rows = {r0 % spacing} and cols = {c0 % spacing} "
                 f"mod {spacing}); place every start on that lattice (env.start_lattice or env.start_positions)"
