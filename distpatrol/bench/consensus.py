@@ -13,8 +13,8 @@ from distpatrol.launch.envs import make_vec_env
 def step_closest_distances(before: np.ndarray, after: np.ndarray) -> np.ndarray:
     """(B, P) closest distance of every pair of agents over a step, each moving in a straight line from `before` to `after` (B, N, 2)."""
     i, j = np.triu_indices(before.shape[1], k=1)
-    begin = before[:, i].astype(np.float64) - before[:, j]
-    end = after[:, i].astype(np.float64) - after[:, j]
+    begin = np.moveaxis(before[:, i].astype(np.float64) - before[:, j], -1, 0)  # (2, B, P), as closest_separation2 takes them
+    end = np.moveaxis(after[:, i].astype(np.float64) - after[:, j], -1, 0)
     return np.sqrt(closest_separation2(begin, end))
 
 

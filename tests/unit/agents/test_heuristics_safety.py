@@ -12,7 +12,7 @@ from distpatrol.agents.dqn.networks import DuelingQNetwork
 from distpatrol.agents.dqn.policy import QPolicy
 from distpatrol.agents.heuristics import PLANNERS, make_planner
 from distpatrol.env.fleet import FleetPlacementError
-from distpatrol.maps import random_lake
+from distpatrol.maps import load_lake, random_lake
 from distpatrol.testing.envs import make_env
 from distpatrol.testing.oracles import sampled_min_separation
 
@@ -85,6 +85,25 @@ def test_q_policy_is_safe_over_episodes(p):
     torch.manual_seed(p["seed"] % 1000)
     net = DuelingQNetwork(len(env.channels), env.height, env.width, "fast")
     _run(env, QPolicy(net, env.batch, device=torch.device("cpu")))
+
+
+@SETTINGS
+@given(
+    p=st.fixed_dictionaries({
+        "seed": st.integers(0, 2**31), "n_agents": st.integers(1, 8), "d_safe": st.sampled_from([0.0, 1.5, 2.0, 3.0]),
+        "movement_length": st.integers(1, 3),
+    })
+)
+def test_the_shipped_trained_policy_is_safe_over_episodes(p):
+    """pretrained:algae-myopic, trained on the default map, at any fleet size, d_safe and move length."""
+    mask = load_lake("ypacarai_south").mask
+    try:
+        env = make_env(mask, seed=p["seed"], batch=2, n_agents=p["n_agents"], d_safe=p["d_safe"], start_separation=p["d_safe"],
+                       movement_length=p["movement_length"], max_distance=40.0, benchmark="algae_bloom")
+        env.reset()
+    except FleetPlacementError:
+        return
+    _run(env, QPolicy.from_checkpoint("pretrained:algae-myopic", env, device="cpu"))
 
 
 @pytest.mark.parametrize("name", ["greedy", "lawnmower", "nrpp"])
