@@ -95,7 +95,9 @@ def train_local(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, e
         for actor in actors:
             actor.start()
     learner.set_episodes(len(record.episodes))
-    metrics = serve_metrics(cfg, out, {"replay": [service], "learner": [learner], "worker": actors}) if cfg.metrics.enabled else []
+    driver = _DriverStats(record)
+    roles = {"replay": [service], "learner": [learner], "worker": actors, "driver": [driver]}
+    metrics = serve_metrics(cfg, out, roles) if cfg.metrics.enabled else []
     progress = Progress("train", t.episodes, log=log)
     next_eval = (len(record.episodes) // t.eval_every + 1) * t.eval_every
     next_ckpt = (len(record.episodes) // t.checkpoint_every + 1) * t.checkpoint_every
@@ -163,6 +165,19 @@ def train_local(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, e
             (out / "train_log.json").write_text(json.dumps({**logged, "replay": service.stats()}, indent=1, default=float))
             transport.close()
     return record
+
+
+@dataclass
+class _DriverStats:
+    """The driver's figures of a local run, as backend ray's driver exports them (no restarts, no lag here)."""
+
+    record: TrainLog
+
+    def stats(self) -> dict:
+        """Episodes so far and the latest evaluation score."""
+        last = self.record.evaluations[-1:]
+        return {"episodes": len(self.record.episodes), "policy_lag": 0.0, "worker_restarts": 0, "role_restarts": 0,
+                **({"eval_score": last[0]["score"]} if last else {})}
 
 
 def serve_metrics(cfg: ExperimentConfig, out: Path, roles: dict[str, list]) -> list[MetricsServer]:

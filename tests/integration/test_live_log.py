@@ -51,9 +51,11 @@ def test_sigkill_keeps_the_log_and_resume_continues_it(tmp_path):
             time.sleep(0.5)
         assert proc.poll() is None, proc.stderr.read().decode()[-3000:]
         targets = {t["labels"]["role"]: t["targets"][0] for t in json.loads((out / TARGETS_FILE).read_text())}
-        assert set(targets) == {"replay", "learner", "worker"}  # backend local serves each role's metrics as ray does
+        assert set(targets) == {"replay", "learner", "worker", "driver"}  # each role's metrics, as backend ray serves them
         scraped = urllib.request.urlopen(f"http://{targets['learner']}/metrics", timeout=10).read().decode()
         assert 'distpatrol_learner_updates_total{id="0",role="learner"}' in scraped
+        driver = urllib.request.urlopen(f"http://{targets['driver']}/metrics", timeout=10).read().decode()
+        assert 'distpatrol_episodes_total{id="0",role="driver"}' in driver
         time.sleep(6)  # one more flush (every 5 s) after the checkpoint's episodes
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=30)

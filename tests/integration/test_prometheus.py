@@ -191,7 +191,7 @@ def prometheus(tmp_path, non_loopback_listeners):
 def test_prometheus_scrapes_a_live_ray_run_through_its_targets_file(prometheus, tmp_path):
     pytest.importorskip("ray")
     from distpatrol.launch.distributed import train_distributed
-from distpatrol.metrics.exporter import TARGETS_FILE
+    from distpatrol.metrics.exporter import TARGETS_FILE
 
     cfg = load_config(
         ExperimentConfig, "configs/smoke.yaml",
