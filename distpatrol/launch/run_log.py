@@ -53,7 +53,7 @@ class RunLog:
         purge = None if resume_episodes is None else resume_episodes + 1
         self.board = SummaryWriter(str(self.folder / TENSORBOARD), purge_step=purge, flush_secs=int(flush_every_s) or 1)
         self.flush_every_s = flush_every_s
-        self._last_flush = -math.inf  # the first progress row is due at once
+        self._last_progress = -math.inf  # the first progress row is due at once
 
     def write(self, name: str, row: dict) -> None:
         """One row of file `name` (a key of COLUMNS) and its figures on TensorBoard."""
@@ -65,20 +65,20 @@ class RunLog:
                 self.board.add_scalar(tag, value, step)
 
     def progress_due(self) -> bool:
-        """Whether flush_every_s has passed since the last flush: time for a progress row."""
-        return time.monotonic() - self._last_flush >= self.flush_every_s
+        """Whether flush_every_s has passed since the last progress row."""
+        return time.monotonic() - self._last_progress >= self.flush_every_s
 
     def progress(self, row: dict) -> None:
         """A progress row, and everything written so far flushed."""
         self.write("progress", row)
         self.flush()
+        self._last_progress = time.monotonic()
 
     def flush(self) -> None:
         """Push every file to the operating system and TensorBoard's events to disk."""
         for f in self._files.values():
             f.flush()
         self.board.flush()
-        self._last_flush = time.monotonic()
 
     def close(self) -> None:
         """Flush and close every file."""
@@ -109,12 +109,12 @@ def _typed(row: dict) -> dict:
     """A CSV row with numbers for its values (NaN for empty cells; a row cut short by a kill ends early)."""
     out = {}
     for key, text in row.items():
-        if key is None or text is None:
+        if key is None or text is None or text == "":  # a key the row did not have, or a line cut short
             continue
         for kind in (int, float) if key in INTEGERS else (float,):
             try:
                 out[key] = kind(text)
                 break
-            except ValueError:  # empty, or the last line of a killed run's file cut mid-number
+            except ValueError:  # the last line of a killed run's file cut mid-number
                 out[key] = math.nan
     return out
