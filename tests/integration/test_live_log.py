@@ -19,7 +19,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 from distpatrol.metrics.exporter import TARGETS_FILE
 
 ROOT = Path(__file__).resolve().parents[2]
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.long]  # over a minute: with the other long runs, after the default tests
 
 
 def _rows(path: Path) -> list[dict]:
