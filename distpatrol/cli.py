@@ -10,6 +10,8 @@ from pathlib import Path
 
 from distpatrol.errors import InputError
 
+#: The ground truths a --benchmark takes, in every command (the keys of importance.missions.BENCHMARKS).
+BENCHMARK_NAMES = ("shekel", "algae_bloom", "algae_bloom_dynamic")
 OVERRIDES_HELP = "dotted KEY=VALUE overrides, e.g. env.n_agents=6 env.benchmark=algae_bloom (see `distpatrol config describe`)"
 
 
@@ -60,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_args(ev)
     ev.add_argument("--policy", action="append", required=True, help="checkpoint|run folder|pretrained:NAME|greedy|vrp|lawnmower|nrpp|random; repeat or comma-separate to compare")
     ev.add_argument("--estimator", default=None, help="importance estimator (overrides env.estimator; None: the one a pretrained policy trained with, else the config's)")
-    ev.add_argument("--benchmark", default=None, choices=("shekel", "algae_bloom", "algae_bloom_dynamic"), help="ground truth (overrides env.benchmark and env.dynamic)")
+    ev.add_argument("--benchmark", default=None, choices=BENCHMARK_NAMES, help="ground truth (overrides env.benchmark and env.dynamic)")
     ev.add_argument("--episodes", type=int, default=None, help="episodes per method (default: evaluate.episodes)")
     ev.add_argument("--fleet-size", type=int, default=None, help="evaluate with this many agents (the policy may have trained with another)")
     ev.add_argument("-o", "--out", type=Path, default=None, help="output folder (default: <run.out_dir>/evaluate/<timestamp>)")
@@ -85,7 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_args(re_)
     re_.add_argument("--policy", required=True, help="one method as evaluate takes it: checkpoint|run folder|pretrained:NAME|greedy|vrp|lawnmower|nrpp|random")
     re_.add_argument("--estimator", default=None, help="importance estimator (None: the one a pretrained policy trained with, else the config's)")
-    re_.add_argument("--benchmark", default=None, choices=("shekel", "algae_bloom", "algae_bloom_dynamic"), help="ground truth (None keeps the config's)")
+    re_.add_argument("--benchmark", default=None, choices=BENCHMARK_NAMES, help="ground truth (None keeps the config's)")
     re_.add_argument("--seed", type=int, default=0, help="episode seed (evaluate's episode i has seed evaluate.seed + i)")
     re_.add_argument("--fps", type=float, default=10.0, help="frames per second")
     re_.add_argument("-o", "--out", type=Path, default=Path("episode.gif"), help="GIF to write")
@@ -117,7 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_config_args(mc)
     mc.add_argument(
-        "--benchmark", default=None, choices=("shekel", "algae_bloom", "algae_bloom_dynamic"), help="ground truth; None keeps the config's"
+        "--benchmark", default=None, choices=BENCHMARK_NAMES, help="ground truth; None keeps the config's"
     )
     mc.add_argument("--episodes", type=int, default=100, help="paired missions")
     mc.add_argument("--models", default="myopic,rknn,gp,vae_unet", help="comma-separated estimators")
@@ -135,7 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
     vae_sub = vae.add_subparsers(dest="vae_command", required=True, metavar="ACTION")
     vd = vae_sub.add_parser("dataset", help="ground truths paired with NRPP missions, as VAE inputs (resumable)", formatter_class=_formatter)
     _add_config_args(vd)
-    vd.add_argument("--benchmark", default=None, choices=("algae_bloom", "algae_bloom_dynamic", "shekel"), help="ground truth; None = env.benchmark (and env.dynamic)")
+    vd.add_argument("--benchmark", default=None, choices=BENCHMARK_NAMES, help="ground truth; None = env.benchmark (and env.dynamic)")
     vd.add_argument("--train", type=int, default=3000, help="training ground truths")
     vd.add_argument("--val", type=int, default=100, help="validation ground truths")
     vd.add_argument("--test", type=int, default=100, help="test ground truths")

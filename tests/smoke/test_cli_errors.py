@@ -108,3 +108,10 @@ def test_render_episode_refuses_other_formats(tmp_path, capsys):
     code = main(["render", "episode", "--config", SMOKE, "--policy", "greedy", "-o", str(tmp_path / "ep.mp4")])
     assert code == 2
     assert capsys.readouterr().err.strip() == f"distpatrol: error: -o {tmp_path / 'ep.mp4'}: episodes are written as GIF, give a .gif file"
+
+
+def test_every_benchmark_option_takes_the_datasets_names():
+    from distpatrol.cli import BENCHMARK_NAMES
+    from distpatrol.importance.missions import BENCHMARKS
+
+    assert set(BENCHMARK_NAMES) == set(BENCHMARKS)
