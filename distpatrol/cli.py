@@ -68,6 +68,15 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("-o", "--out", type=Path, default=None, help="output folder (default: <run.out_dir>/evaluate/<timestamp>)")
     ev.set_defaults(func=_cmd_evaluate)
 
+    rp = sub.add_parser("reproduce", help="one of the paper's tables from the shipped weights, beside the paper's values (last line: JSON with --json)", formatter_class=_formatter)
+    rp.add_argument("name", choices=("table8", "table9"), help="table8: the ablation on WQP (Shekel); table9: on the static algae bloom")
+    rp.add_argument("--config", type=Path, default=None, help="YAML config file; none means the defaults (episodes: evaluate.episodes)")
+    rp.add_argument("--quick", action="store_true", help="16 paired episodes instead of evaluate.episodes (about a minute)")
+    rp.add_argument("--json", action="store_true", help="print the figures as one JSON object on the last line")
+    rp.add_argument("-o", "--out", type=Path, default=None, help="output folder (default: <run.out_dir>/reproduce/<timestamp>)")
+    rp.add_argument("overrides", nargs="*", default=[], help=OVERRIDES_HELP)
+    rp.set_defaults(func=_cmd_reproduce)
+
     sim = sub.add_parser("simulate", help="run episodes with a random safe fleet and draw them", formatter_class=_formatter)
     _add_config_args(sim)
     sim.add_argument("-o", "--out", type=Path, default=None, help="output folder (default: <run.out_dir>/<run.name>/<timestamp>)")
@@ -317,6 +326,18 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     summary = evaluate(cfg, methods, out, episodes=args.episodes, fleet_size=args.fleet_size)
     print((out / "summary.md").read_text())
     return 0 if summary else 1
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from distpatrol.launch.reproduce import reproduce
+
+    cfg = _load(args)
+    out = _run_folder(cfg, args.out, "reproduce")
+    figures = reproduce(args.name, cfg, out, quick=args.quick)
+    print((out / f"{args.name}.md").read_text())
+    if args.json:
+        print(json.dumps(figures))
+    return 0
 
 
 def _method_config(args: argparse.Namespace, methods: list[str]):

@@ -58,7 +58,7 @@ def bench_floor(data: Path, vae: Path, *, step: int = 30, draws: int = 32, seed:
     model, _ = load_vae(Path(vae))
     water = torch.from_numpy(split.mask).float()
     with torch.inference_mode():
-        est, _ = model.estimate(torch.from_numpy(obs), spec.env.vae_samples, water, torch.Generator().manual_seed(seed),
+        est = model.estimate(torch.from_numpy(obs), spec.env.vae_samples, water, torch.Generator().manual_seed(seed),
                                 spec.env.vae_keep_measured)
     estimates = {"vae_unet": est.numpy(), "oracle": oracle}
     errors = {name: (e - fields) ** 2 for name, e in estimates.items()}

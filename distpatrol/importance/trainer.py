@@ -131,7 +131,7 @@ class VAETrainer:
         self.model.eval()
         try:
             with torch.inference_mode():
-                mean, _ = self.model.estimate(torch.from_numpy(obs).to(self.device), self.samples, self._mask, generator,
+                mean = self.model.estimate(torch.from_numpy(obs).to(self.device), self.samples, self._mask, generator,
                                               self.keep_measured)
         finally:
             self.model.train(training)
@@ -147,7 +147,7 @@ class VAETrainer:
             for start in range(0, len(self.val), self.batch_size):
                 obs, truth = (torch.from_numpy(a).to(self.device)
                               for a in self.val.batch(np.arange(start, min(start + self.batch_size, len(self.val)))))
-                mean, _ = self.model.estimate(obs, self.samples, self._mask, generator, self.keep_measured)
+                mean = self.model.estimate(obs, self.samples, self._mask, generator, self.keep_measured)
                 total += float(((mean - truth) ** 2)[:, water].sum())
                 count += len(obs) * int(water.sum())
         self.model.train()

@@ -7,7 +7,7 @@ import json
 import math
 import sys
 from collections.abc import Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TextIO
 
@@ -52,36 +52,67 @@ def evaluate(
     Progress goes to `log` (the standard error stream of the moment when None).
     """
     # fleet_size overrides env.n_agents: the shared egocentric network trained with 4 agents patrols with 2..8
-    from distpatrol.viz.evaluation import render_density, render_finals, render_mission
-
-    overrides = []
-    if episodes is not None:
-        overrides.append(f"evaluate.episodes={episodes}")
-    if fleet_size is not None:
-        overrides.append(f"env.n_agents={fleet_size}")
-    cfg = with_overrides(cfg, overrides)
-    specs = {method_label(m, cfg.env.estimator): m for m in methods}
-    if len(specs) != len(methods):
-        raise InputError(f"--policy: methods must have distinct labels, got {list(methods)}")
-    ev = cfg.evaluate
-
-    def make_env(batch: int):
-        return make_vec_env(replace(cfg.env, batch=batch), cfg.benchmark, seed=cfg.run.seed)
-
-    def make_policy(label: str, env):
-        return resolve_policy(specs[label], env, seed=ev.seed, vrp_time_limit_s=ev.vrp_time_limit_s)
-
-    probe = make_env(1)  # every method built once first: a bad map, weights file or checkpoint writes nothing
-    for label in specs:
-        make_policy(label, probe)
+    cfg = evaluation_config(cfg, episodes=episodes, fleet_size=fleet_size)
+    run = paired_run(cfg, methods)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.yaml").write_text(dump_config(cfg))
+    return write_evaluation(cfg, {label: (spec, cfg.env.estimator) for label, spec in run.specs.items()}, run(log), out)
 
-    logs = run_paired(
-        make_env, make_policy, list(specs), episodes=ev.episodes, seed=ev.seed, batch=cfg.env.batch,
-        progress=lambda line: print(f"[evaluate] {line}", file=log or sys.stderr, flush=True),
-    )
+
+def evaluation_config(cfg: ExperimentConfig, *, episodes: int | None = None, fleet_size: int | None = None) -> ExperimentConfig:
+    """`cfg` with evaluate.episodes and env.n_agents set where given."""
+    overrides = [f"evaluate.episodes={episodes}"] * (episodes is not None)
+    overrides += [f"env.n_agents={fleet_size}"] * (fleet_size is not None)
+    return with_overrides(cfg, overrides)
+
+
+@dataclass(frozen=True)
+class PairedRun:
+    """Methods checked and ready to patrol cfg.evaluate.episodes paired episodes with cfg.env's estimator."""
+
+    cfg: ExperimentConfig
+    specs: dict[str, str]
+    """Label -> method spec."""
+
+    def __call__(self, log: TextIO | None = None) -> dict[str, MethodLog]:
+        """Run the episodes; progress goes to `log` (the standard error stream of the moment when None)."""
+        cfg, ev = self.cfg, self.cfg.evaluate
+
+        def make_env(batch: int):
+            return make_vec_env(replace(cfg.env, batch=batch), cfg.benchmark, seed=cfg.run.seed)
+
+        def make_policy(label: str, env):
+            return resolve_policy(self.specs[label], env, seed=ev.seed, vrp_time_limit_s=ev.vrp_time_limit_s)
+
+        return run_paired(
+            make_env, make_policy, list(self.specs), episodes=ev.episodes, seed=ev.seed, batch=cfg.env.batch,
+            progress=lambda line: print(f"[evaluate] {line}", file=log or sys.stderr, flush=True),
+        )
+
+
+def paired_run(cfg: ExperimentConfig, methods: Sequence[str]) -> PairedRun:
+    """Every method built once on a one-lake env first, so that a bad map, weights file or checkpoint fails before any episode."""
+    specs = {method_label(m, cfg.env.estimator): m for m in methods}
+    if len(specs) != len(methods):
+        raise InputError(f"--policy: methods must have distinct labels, got {list(methods)}")
+    probe = make_vec_env(replace(cfg.env, batch=1), cfg.benchmark, seed=cfg.run.seed)
+    for spec in specs.values():
+        resolve_policy(spec, probe, seed=cfg.evaluate.seed, vrp_time_limit_s=cfg.evaluate.vrp_time_limit_s)
+    return PairedRun(cfg, specs)
+
+
+def write_evaluation(
+    cfg: ExperimentConfig, methods: dict[str, tuple[str, str]], logs: dict[str, MethodLog], out: Path,
+) -> dict:
+    """steps.csv, summary.csv/.md/.json, wilcoxon.csv and the PNGs of `logs` in `out`; returns the summary.
+
+    `methods` maps each label to its spec and the estimator it patrolled with.
+    """
+    specs = {label: spec for label, (spec, _) in methods.items()}
+    from distpatrol.viz.evaluation import render_density, render_finals, render_mission
+
+    ev = cfg.evaluate
     mask = load_lake(cfg.env.map, cell_size_m=cfg.env.cell_size_m).mask
     title = _title(cfg)
     files = {
@@ -108,7 +139,7 @@ def evaluate(
         "map": cfg.env.map,
         "benchmark": cfg.env.benchmark,
         "dynamic": cfg.env.dynamic,
-        "estimator": cfg.env.estimator,
+        "estimators": {label: estimator for label, (_, estimator) in methods.items()},
         "n_agents": cfg.env.n_agents,
         "episodes": ev.episodes,
         "seeds": [ev.seed, ev.seed + ev.episodes - 1],

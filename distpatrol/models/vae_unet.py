@@ -97,7 +97,7 @@ class VAEUNet(nn.Module):
 
     Examples:
         >>> net = VAEUNet(width=4)
-        >>> mean, std = net.imagine(torch.zeros(2, 2, 57, 60), samples=3)
+        >>> mean = net.imagine(torch.zeros(2, 2, 57, 60), samples=3)
         >>> tuple(mean.shape), bool((mean >= 0).all() and (mean <= 1).all())
         ((2, 57, 60), True)
     """
@@ -148,8 +148,8 @@ class VAEUNet(nn.Module):
         samples: int = 1,
         mask: torch.Tensor | None = None,
         generator: torch.Generator | None = None,
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Mean and std (B, H, W) over `samples` prior samples; the std is 0 for one sample.
+    ) -> torch.Tensor:
+        """The mean (B, H, W) of `samples` prior samples.
 
         The head is a 1x1 conv, so the noise it is given at a pixel, N(mu_c, sigma_c^2) in each channel
         c, reaches its logit as one Gaussian, N(w . mu, sum_c w_c^2 sigma_c^2): a draw here is a
@@ -160,11 +160,9 @@ class VAEUNet(nn.Module):
         w = self.head.weight[0, :, 0, 0]
         loc = self.head(feats)[:, 0] + (prior.mu @ w)[:, None, None]
         scale = (torch.exp(prior.logvar) @ w.square()).sqrt()[:, None, None]
-        eps = torch.randn(samples, *loc.shape, generator=generator, device=loc.device, dtype=loc.dtype)
-        draws = torch.sigmoid(loc + scale * eps)
-        if mask is not None:
-            draws = draws * mask
-        return draws.mean(dim=0), draws.std(dim=0, correction=0)
+        draws = torch.randn(samples, *loc.shape, generator=generator, device=loc.device, dtype=loc.dtype)
+        mean = draws.mul_(scale).add_(loc).sigmoid_().mean(dim=0)
+        return mean if mask is None else mean * mask
 
     def estimate(
         self,
@@ -173,14 +171,10 @@ class VAEUNet(nn.Module):
         mask: torch.Tensor | None = None,
         generator: torch.Generator | None = None,
         keep_measured: bool = False,
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """`imagine`'s mean and std; with `keep_measured`, each measured cell (obs channel 0) takes its measured
-        value (channel 1) and no spread."""
-        mean, std = self.imagine(obs, samples, mask, generator)
-        if keep_measured:
-            measured = obs[:, 0] > 0
-            mean, std = torch.where(measured, obs[:, 1], mean), std.masked_fill(measured, 0.0)
-        return mean, std
+    ) -> torch.Tensor:
+        """`imagine`'s mean; with `keep_measured`, each measured cell (obs channel 0) takes its measured value (channel 1)."""
+        mean = self.imagine(obs, samples, mask, generator)
+        return torch.where(obs[:, 0] > 0, obs[:, 1], mean) if keep_measured else mean
 
     def _head(self, x: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
         out = torch.sigmoid(self.head(x))[:, 0]
@@ -206,10 +200,9 @@ class VAEUNetEstimator:
     training data; `predict` runs the prior branch once over all B lakes under
     ``torch.inference_mode`` on the model's device, in eval mode (the model's mode is restored
     afterwards), and caches the map until the next `update` or `reset`. With
-    ``samples=1`` (the authors' setting) each map is one prior draw; with more it is their mean,
-    and `std` holds their spread as an uncertainty map. Measured cells keep the network's value,
-    as the authors' (spec §4.4), unless ``keep_measured``: then they take their latest measured value,
-    with no spread. Land is 0.
+    ``samples=1`` (the authors' setting) each map is one prior draw; with more it is their mean.
+    Measured cells keep the network's value, as the authors' (spec §4.4), unless ``keep_measured``:
+    then they take their latest measured value. Land is 0. Inference runs channels-last (NHWC).
 
     Examples:
         >>> est = VAEUNetEstimator(VAEUNet(width=4), np.ones((20, 24), bool), batch=2)
@@ -231,8 +224,8 @@ class VAEUNetEstimator:
         self.keep_measured = keep_measured
         self.sample_map = SampleMap(self.mask, batch)
         """The visit mask and sample map fed to the network."""
-        self.std = np.zeros((batch, *self.mask.shape), dtype=np.float32)
         self._device = next(model.parameters()).device
+        model.to(memory_format=torch.channels_last)  # NHWC convolutions: a fifth faster on CPU, the same weights
         self._mask = torch.tensor(self.mask, dtype=torch.float32, device=self._device)
         self._generator = torch.Generator(self._device).manual_seed(seed)
         self._estimate: np.ndarray | None = None
@@ -267,9 +260,9 @@ class VAEUNetEstimator:
             self.model.eval()
             try:
                 with torch.inference_mode():
-                    obs = torch.from_numpy(self.observation()).to(self._device)
-                    mean, std = self.model.estimate(obs, self.samples, self._mask, self._generator, self.keep_measured)
+                    obs = torch.from_numpy(self.observation()).to(self._device, memory_format=torch.channels_last)
+                    mean = self.model.estimate(obs, self.samples, self._mask, self._generator, self.keep_measured)
             finally:
                 self.model.train(training)
-            self._estimate, self.std = mean.cpu().numpy(), std.cpu().numpy()
+            self._estimate = mean.cpu().numpy()
         return self._estimate

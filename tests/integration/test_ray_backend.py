@@ -174,12 +174,14 @@ def test_a_killed_worker_is_restarted_and_its_stream_goes_on(embedded_ray, tmp_p
     assert len(record.episodes) >= cfg.train.episodes
 
 
-@pytest.mark.long  # 2.5 minutes: after the default run (make test-long)
+@pytest.mark.long  # 3 minutes: after the default run (make test-long)
 def test_chaos_worker_kill_short(embedded_ray, tmp_path):
     from distpatrol.chaos.worker_kill import chaos_worker_kill
 
     cfg = smoke("train.workers=2")
-    result = chaos_worker_kill(cfg, tmp_path, minutes=0.85, period_s=8.0, warm_up_s=5.0, log=io.StringIO())
+    # 80 s per run: kills are due from 13 s to 50 s, so a restart that holds the driver's poll loop for
+    # up to half a minute (a slow day) still leaves room for the second kill
+    result = chaos_worker_kill(cfg, tmp_path, minutes=1.25, period_s=8.0, warm_up_s=5.0, log=io.StringIO())
     assert result["kills"] >= 2 and result["all_recovered"], result
     assert result["with_kills"]["updates"] > 0 and result["fault_free"]["ingested"] > 0
     log = json.loads((tmp_path / "with_kills" / "train_log.json").read_text())

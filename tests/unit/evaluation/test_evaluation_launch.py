@@ -91,7 +91,7 @@ def test_tables_have_their_headers_and_rows(evaluated):
 
 def test_summary_config_and_progress(evaluated, cfg):
     out, summary, log, labels = evaluated
-    assert list(summary["methods"]) == labels and summary["episodes"] == 3 and summary["estimator"] == "myopic"
+    assert list(summary["methods"]) == labels and summary["episodes"] == 3 and set(summary["estimators"].values()) == {"myopic"}
     saved = load_config(ExperimentConfig, out / "config.yaml")
     assert saved == with_overrides(cfg, ["evaluate.episodes=3"])
     lines = log.splitlines()

@@ -60,17 +60,6 @@ def test_noise_has_the_per_channel_mean_and_std():
     torch.testing.assert_close(z.std(dim=(0, 2, 3)), torch.tensor([0.2, 1.0]), atol=0.01, rtol=0)
 
 
-def test_imagine_std_is_zero_for_one_sample_and_positive_for_several():
-    torch.manual_seed(2)
-    net = VAEUNet(width=4).eval()
-    obs = torch.rand(1, 2, 16, 16)
-    with torch.inference_mode():
-        _, std1 = net.imagine(obs, samples=1)
-        mean4, std4 = net.imagine(obs, samples=4, generator=torch.Generator().manual_seed(0))
-    assert std1.abs().max() == 0.0 and std4.min() > 0.0 and mean4.shape == (1, 16, 16)
-
-
-
 def test_imagine_draws_as_the_head_of_full_prior_samples_does():
     torch.manual_seed(3)
     net = VAEUNet(width=4).eval()
@@ -83,10 +72,11 @@ def test_imagine_draws_as_the_head_of_full_prior_samples_does():
         net.head.weight.copy_(torch.tensor([0.9, -0.6, 0.4, 0.3]).view(1, 4, 1, 1))
         feats = net.features(obs)
         full = torch.stack([net._head(feats + Gaussian(mu, logvar).sample(16, 16), None) for _ in range(4000)])
-        mean, std = net.imagine(obs, samples=4000, generator=torch.Generator().manual_seed(0))
-    for ours, theirs in ((mean, full.mean(0)), (std, full.std(0, correction=0))):  # sampling error ~0.005 a pixel
-        gap = (ours - theirs).abs()
-        assert gap.mean() < 0.008 and gap.max() < 0.03, (float(gap.mean()), float(gap.max()))
+        mean = net.imagine(obs, samples=4000, generator=torch.Generator().manual_seed(0))
+        one = net.imagine(obs, samples=1, generator=torch.Generator().manual_seed(0))
+    gap = (mean - full.mean(0)).abs()  # sampling error ~0.005 a pixel
+    assert gap.mean() < 0.008 and gap.max() < 0.03, (float(gap.mean()), float(gap.max()))
+    assert (one - mean).abs().mean() > 0.05  # one draw is a draw, not the mean
 
 def test_estimator_keeps_latest_samples_and_visit_mask_and_reset_forgets():
     mask = np.ones((16, 16), bool)
@@ -131,7 +121,6 @@ def test_kept_measurements_replace_the_network_at_measured_cells_only():
     np.testing.assert_array_equal(b[measured], np.array([0.9, 0.1, 0.4, 0.9], np.float32))
     np.testing.assert_array_equal(b[~measured], a[~measured])  # the same draws elsewhere
     assert not np.allclose(a[measured], b[measured])
-    assert np.all(kept.std[measured] == 0.0) and (kept.std > 0).sum() == 2 * lake.mask.sum() - 4  # spread elsewhere
 
 
 @pytest.mark.parametrize(("dynamic", "noise", "kept"), [(False, 0.0, True), (True, 0.0, False), (False, 0.05, False)])
