@@ -120,7 +120,7 @@ def build_parser() -> argparse.ArgumentParser:
     ms.add_argument("--config", type=Path, required=True, help="the config.yaml it trained with")
     ms.add_argument("--command", required=True, help="the exact command that trained it")
     ms.add_argument("--commit", required=True, help="the commit of the code that trained it")
-    ms.add_argument("--summary", type=Path, default=None, help="an evaluate summary.json: its scores become the model's figures")
+    ms.add_argument("--summary", type=Path, default=None, help="its figures: an evaluate summary.json (a policy) or a models compare one (a VAE-UNet)")
     ms.set_defaults(func=_cmd_models_ship)
     mc = models_sub.add_parser(
         "compare", help="paired RMSE / weighted RMSE of the models on the same NRPP missions (Fig. 7, Tables 4-6, Fig. 8)",

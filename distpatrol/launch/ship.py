@@ -18,8 +18,8 @@ def ship_model(
 ) -> Path:
     """Ship the policy of a run or checkpoint folder (kind policy) or a VAE-UNet file (kind vae); returns its folder.
 
-    `config` is the config.yaml it trained with; `summary` an evaluate summary.json whose per-method
-    scores become the model's figures.
+    `config` is the config.yaml it trained with; `summary` an evaluate summary.json (a policy) or a
+    `models compare` one (a VAE-UNet) whose scores or errors become the model's figures.
     """
     weights = find_policy_file(Path(source)) if kind == "policy" else Path(source)
     if not weights.is_file():
@@ -29,7 +29,7 @@ def ship_model(
     info = {
         "kind": kind, "benchmark": env.benchmark, "dynamic": env.dynamic, "map": env.map, "n_agents": env.n_agents,
         "command": command, "commit": commit, "config": config_to_dict(cfg),
-        "figures": _figures(summary) if summary is not None else {},
+        "figures": {} if summary is None else _figures(summary) if kind == "policy" else _vae_figures(summary),
     }
     if kind == "policy":  # evaluate takes these unless --estimator says otherwise
         info.update(estimator=env.estimator, estimator_weights=env.estimator_weights, consensus_whole_move=env.consensus_whole_move)
@@ -43,3 +43,14 @@ def _figures(summary: Path) -> dict:
     for method, stats in data["methods"].items():
         figures[method] = {k: stats[k]["mean"] for k in ("score", "r2") if k in stats and math.isfinite(stats[k]["mean"])}
     return figures
+
+
+def _vae_figures(summary: Path) -> dict:
+    """The VAE-UNet's RMSE and R² at 33, 66 and 100 % of the mission (and the episodes) from a `models compare` summary.json."""
+    data = json.loads(Path(summary).read_text())
+    if "vae_unet" not in data.get("tables", {}):
+        raise InputError(f"--summary {summary}: not a models compare summary with a vae_unet row")
+    table = data["tables"]["vae_unet"]
+    return {"episodes": data["episodes"], "benchmark": data["benchmark"],
+            **{metric: {at: mean for at, (mean, _) in table[metric].items()} for metric in ("rmse", "r2")}}
+
