@@ -22,8 +22,8 @@ class PretrainedError(InputError):
 
 
 def is_pretrained(spec) -> bool:
-    """Whether `spec` (a string or path) names a shipped model."""
-    return isinstance(spec, str) and spec.startswith(PREFIX)
+    """Whether `spec` (a string, or a path as a command's Path option parses it) names a shipped model."""
+    return isinstance(spec, str | Path) and str(spec).startswith(PREFIX)
 
 
 def shipped(kind: str | None = None) -> list[str]:
@@ -34,7 +34,7 @@ def shipped(kind: str | None = None) -> list[str]:
 
 def pretrained_info(spec: str, kind: str) -> dict:
     """The verified info of the model `spec` names (PretrainedError when unknown, damaged or of another kind)."""
-    name = spec[len(PREFIX):]
+    name = str(spec)[len(PREFIX):]
     folder = ROOT / name
     if not name or "/" in name or not folder.is_dir():
         raise PretrainedError(f"{spec}: no such pretrained model; shipped: {', '.join(shipped(kind)) or 'none'}")
@@ -53,7 +53,7 @@ def resolve_weights(spec, kind: str) -> Path:
     if not is_pretrained(spec):
         return Path(spec)
     info = pretrained_info(spec, kind)
-    return ROOT / spec[len(PREFIX):] / info["file"]
+    return ROOT / str(spec)[len(PREFIX):] / info["file"]
 
 
 def ship(name: str, weights: Path, info: dict) -> Path:

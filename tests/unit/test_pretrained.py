@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -116,3 +118,29 @@ def test_models_ship_records_how_a_policy_was_made(shelf, open_lake, tmp_path):
     assert (info["estimator"], info["estimator_weights"], info["benchmark"], info["commit"]) == ("myopic", "", "algae_bloom", "abc1234")
     assert info["config"]["env"]["n_agents"] == 2 and info["figures"]["greedy+myopic"] == {"score": 0.27, "r2": 0.7}
     assert resolve_weights("pretrained:lake-myopic", "policy").read_bytes() == (checkpoint / POLICY_FILE).read_bytes()
+
+
+def test_models_ship_takes_a_vaes_errors_from_a_compare_summary(shelf, tmp_path, tiny_vae, capsys):
+    import json
+
+    from distpatrol.cli import main
+    from distpatrol.models.vae_checkpoint import load_vae
+
+    _, vae = tiny_vae
+    config = tmp_path / "config.yaml"
+    config.write_text("env:\n  benchmark: algae_bloom\n")
+    summary = tmp_path / "summary.json"
+    rmse = {"p33": [0.08, 0.005], "p66": [0.05, 0.004], "p100": [0.04, 0.003]}
+    r2 = {"p33": [0.7, 0.03], "p66": [0.87, 0.02], "p100": [0.92, 0.01]}
+    summary.write_text(json.dumps({"episodes": 100, "benchmark": "algae_bloom", "tables": {"vae_unet": {"rmse": rmse, "r2": r2}}}))
+    args = ["models", "ship", "vae-lake", str(vae), "--kind", "vae", "--config", str(config), "--command", "distpatrol vae train ...",
+            "--commit", "abc1234", "--summary"]
+    assert main([*args, str(summary)]) == 0
+    figures = pretrained_info("pretrained:vae-lake", "vae")["figures"]
+    assert figures == {"episodes": 100, "benchmark": "algae_bloom", "rmse": {"p33": 0.08, "p66": 0.05, "p100": 0.04},
+                       "r2": {"p33": 0.7, "p66": 0.87, "p100": 0.92}}
+    model, _ = load_vae(Path("pretrained:vae-lake"))  # as a command's Path option parses the name
+    assert model.width == 2
+    summary.write_text(json.dumps({"episodes": 100, "methods": {}}))
+    assert main([*args, str(summary)]) == 2
+    assert "not a models compare summary with a vae_unet row" in capsys.readouterr().err

@@ -62,3 +62,17 @@ def test_a_missing_model_is_one_line_before_any_episode(tmp_path, monkeypatch, c
     assert code == 2 and not (tmp_path / "out").exists()
     assert err == ["distpatrol: error: table8 needs pretrained:wqp-myopic, pretrained:wqp-vae, pretrained:vae-wqp, "
                    "not shipped; shipped: none"]
+
+
+def test_table4_scores_the_four_models_on_the_same_missions(table9_shelf, tmp_path, one_torch_thread):
+    from distpatrol.launch.reproduce import ERROR_MODELS, reproduce
+
+    figures = reproduce("table4", table9_shelf, tmp_path / "out", quick=True)
+    assert figures["table"] == "table4" and figures["episodes"] == 16 and list(figures["rmse"]) == list(ERROR_MODELS)
+    rmse = figures["rmse"]
+    assert all(len(r) == 3 and all(0.0 < v < 1.0 for v in r) for r in rmse.values())
+    assert figures["vae_vs_gp"] == pytest.approx([v / g - 1.0 for v, g in zip(rmse["vae_unet"], rmse["gp"])])
+    text = (tmp_path / "out" / "table4.md").read_text()
+    assert "| gp | " in text and "0.107 ± 0.013" in text and "-28.0%" in text and "pretrained:vae-algae" in text
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["episodes"] == 16 and summary["benchmark"] == "algae_bloom"
