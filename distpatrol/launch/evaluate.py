@@ -75,18 +75,20 @@ class PairedRun:
     specs: dict[str, str]
     """Label -> method spec."""
 
+    def env(self, batch: int):
+        """The env of `batch` lakes the methods patrol."""
+        return make_vec_env(replace(self.cfg.env, batch=batch), self.cfg.benchmark, seed=self.cfg.run.seed)
+
+    def policy(self, label: str, env):
+        """The method `label` built for `env`."""
+        ev = self.cfg.evaluate
+        return resolve_policy(self.specs[label], env, seed=ev.seed, vrp_time_limit_s=ev.vrp_time_limit_s)
+
     def __call__(self, log: TextIO | None = None) -> dict[str, MethodLog]:
         """Run the episodes; progress goes to `log` (the standard error stream of the moment when None)."""
-        cfg, ev = self.cfg, self.cfg.evaluate
-
-        def make_env(batch: int):
-            return make_vec_env(replace(cfg.env, batch=batch), cfg.benchmark, seed=cfg.run.seed)
-
-        def make_policy(label: str, env):
-            return resolve_policy(self.specs[label], env, seed=ev.seed, vrp_time_limit_s=ev.vrp_time_limit_s)
-
+        ev = self.cfg.evaluate
         return run_paired(
-            make_env, make_policy, list(self.specs), episodes=ev.episodes, seed=ev.seed, batch=cfg.env.batch,
+            self.env, self.policy, list(self.specs), episodes=ev.episodes, seed=ev.seed, batch=self.cfg.env.batch,
             progress=lambda line: print(f"[evaluate] {line}", file=log or sys.stderr, flush=True),
         )
 
@@ -96,10 +98,11 @@ def paired_run(cfg: ExperimentConfig, methods: Sequence[str]) -> PairedRun:
     specs = {method_label(m, cfg.env.estimator): m for m in methods}
     if len(specs) != len(methods):
         raise InputError(f"--policy: methods must have distinct labels, got {list(methods)}")
-    probe = make_vec_env(replace(cfg.env, batch=1), cfg.benchmark, seed=cfg.run.seed)
-    for spec in specs.values():
-        resolve_policy(spec, probe, seed=cfg.evaluate.seed, vrp_time_limit_s=cfg.evaluate.vrp_time_limit_s)
-    return PairedRun(cfg, specs)
+    run = PairedRun(cfg, specs)
+    probe = run.env(1)
+    for label in specs:
+        run.policy(label, probe)
+    return run
 
 
 def write_evaluation(
