@@ -64,10 +64,15 @@ def test_a_missing_model_is_one_line_before_any_episode(tmp_path, monkeypatch, c
                    "not shipped; shipped: none"]
 
 
-def test_table4_scores_the_four_models_on_the_same_missions(table9_shelf, tmp_path, one_torch_thread):
-    from distpatrol.launch.reproduce import ERROR_MODELS, reproduce
+def test_table4_scores_the_four_models_on_the_same_missions(table9_shelf, tmp_path, one_torch_thread, capsys):
+    from distpatrol.cli import main
+    from distpatrol.config.load import dump_config
+    from distpatrol.launch.reproduce import ERROR_MODELS
 
-    figures = reproduce("table4", table9_shelf, tmp_path / "out", quick=True)
+    config = tmp_path / "config.yaml"
+    config.write_text(dump_config(table9_shelf))
+    assert main(["reproduce", "table4", "--config", str(config), "--quick", "--json", "-o", str(tmp_path / "out")]) == 0
+    figures = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert figures["table"] == "table4" and figures["episodes"] == 16 and list(figures["rmse"]) == list(ERROR_MODELS)
     rmse = figures["rmse"]
     assert all(len(r) == 3 and all(0.0 < v < 1.0 for v in r) for r in rmse.values())
