@@ -93,8 +93,6 @@ ERROR_TABLES = {
          "gp": (.115, .012, .091, .009, .087, .008), "vae_unet": (.086, .009, .072, .006, .076, .005)},
     ),
 }
-#: Every table `reproduce` writes.
-NAMES = (*ERROR_TABLES, *TABLES)
 #: The comparisons the paper's claims rest on: (key of the JSON line, row, the row it is measured against).
 MARGINS = (("drl_vae_vs_greedy_vae", "DRL + VAE", "Greedy + VAE"), ("drl_vae_vs_drl_myopic", "DRL + VAE", "DRL + Myopic"))
 

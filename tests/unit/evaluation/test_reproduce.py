@@ -81,3 +81,11 @@ def test_table4_scores_the_four_models_on_the_same_missions(table9_shelf, tmp_pa
     assert "| gp | " in text and "0.107 ± 0.013" in text and "-28.0%" in text and "pretrained:vae-algae" in text
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["episodes"] == 16 and summary["benchmark"] == "algae_bloom"
+
+
+def test_the_command_offers_every_table_and_only_those():
+    from distpatrol.cli import build_parser
+    from distpatrol.launch.reproduce import ERROR_TABLES, TABLES
+
+    (reproduce,) = [a for a in build_parser()._subparsers._group_actions[0].choices["reproduce"]._actions if a.dest == "name"]
+    assert tuple(reproduce.choices) == (*ERROR_TABLES, *TABLES)
