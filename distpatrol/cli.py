@@ -68,9 +68,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("-o", "--out", type=Path, default=None, help="output folder (default: <run.out_dir>/evaluate/<timestamp>)")
     ev.set_defaults(func=_cmd_evaluate)
 
-    rp = sub.add_parser("reproduce", help="one of the paper's tables from the shipped weights, beside the paper's values (last line: JSON with --json)", formatter_class=_formatter)
-    rp.add_argument("name", choices=("table4", "table5", "table6", "table8", "table9"),
-                    help="table4-6: the importance models' RMSE (static algae, WQP, dynamic algae); table8-9: the ablation on WQP and on the static algae bloom")
+    rp = sub.add_parser("reproduce", help="one of the paper's tables or figures from the shipped weights, beside the paper's values (last line: JSON with --json)", formatter_class=_formatter)
+    rp.add_argument("name", choices=("table4", "table5", "table6", "table8", "table9", "fig13", "fleet"),
+                    help="table4-6: the importance models' RMSE (static algae, WQP, dynamic algae); table8-9: the ablation on WQP and on the static algae bloom; fig13: both ablations' missions and how soon each converges; fleet: DRL + VAE against Greedy + VAE at 2 to 8 agents")
     rp.add_argument("--config", type=Path, default=None, help="YAML config file; none means the defaults (episodes: evaluate.episodes)")
     rp.add_argument("--quick", action="store_true", help="16 paired episodes instead of evaluate.episodes (a minute or two)")
     rp.add_argument("--json", action="store_true", help="print the figures as one JSON object on the last line")

@@ -43,6 +43,12 @@ def step_curve(values: np.ndarray, *, normal: bool = False) -> tuple[np.ndarray,
     return mean, ci_factor(n, normal=normal) * sd / np.sqrt(np.maximum(n, 1))
 
 
+def steps_within(values: np.ndarray, final: np.ndarray, fraction: float) -> np.ndarray:
+    """(E,) first step at which each episode's (E, T) value comes within `fraction` of its final value (Fig. 13)."""
+    close = np.abs(values - final[:, None]) <= fraction * np.abs(final[:, None])
+    return np.argmax(close, axis=1)
+
+
 def paired_wilcoxon(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     """Statistic and two-sided p-value of the Wilcoxon signed-rank test of a - b; (0, 1) when all differences are 0."""
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)

@@ -11,10 +11,11 @@ import numpy as np
 
 from distpatrol.config.load import dump_config, with_overrides
 from distpatrol.config.schema import ExperimentConfig
-from distpatrol.evaluation.stats import paired_wilcoxon
+from distpatrol.evaluation.stats import mean_ci, paired_wilcoxon, step_curve, steps_within
 from distpatrol.importance.compare_run import benchmark_config, compare_models
 from distpatrol.launch.evaluate import paired_run, write_evaluation
 from distpatrol.pretrained import PretrainedError, pretrained_info, shipped
+from distpatrol.viz.evaluation import render_by_size, render_curves
 
 #: Episodes of `--quick`: one batch of lakes.
 QUICK_EPISODES = 16
@@ -95,51 +96,143 @@ ERROR_TABLES = {
 }
 #: The comparisons the paper's claims rest on: (key of the JSON line, row, the row it is measured against).
 MARGINS = (("drl_vae_vs_greedy_vae", "DRL + VAE", "Greedy + VAE"), ("drl_vae_vs_drl_myopic", "DRL + VAE", "DRL + Myopic"))
+#: Fig. 13's comparisons of the steps to converge: (key, row, the row it is measured against).
+SOONER = (("drl_vae_vs_drl_myopic", "DRL + VAE", "DRL + Myopic"), ("greedy_vae_vs_greedy_myopic", "Greedy + VAE", "Greedy + Myopic"))
+
+
+#: Fleet sizes of `reproduce fleet`.
+FLEET_SIZES = (2, 3, 4, 6, 8)
+#: The rows `reproduce fleet` compares at every fleet size, on the static algae bloom (Table 9's models).
+FLEET_ROWS = ("DRL + VAE", "Greedy + VAE")
+#: Fig. 13: a mission has converged at the first step its score is within this fraction of its final value.
+CONVERGED = 0.05
+#: Fig. 13's claim: DRL + VAE converges this much sooner than DRL + Myopic (the paper's "30 % faster").
+PAPER_SOONER = -0.30
+SCORE_LABEL = "$w \\times (\\omega_0 + \\omega_1)$"
 
 
 def reproduce(name: str, cfg: ExperimentConfig, out: Path, *, quick: bool = False, log: TextIO | None = None) -> dict:
-    """Table `name` from the shipped models into `out`: `out`/NAME.md and NAME.json; returns its figures.
+    """Table or figure `name` from the shipped models into `out`: `out`/NAME.md and NAME.json; returns its figures.
 
-    Every shipped model the table needs is checked before any episode runs (PretrainedError names a missing one).
+    Every shipped model it needs is checked before any episode runs (PretrainedError names a missing one).
     """
-    if name in ERROR_TABLES:
-        return _reproduce_errors(ERROR_TABLES[name], cfg, Path(out), quick=quick, log=log)
-    table = TABLES[name]
-    _check_shipped(name, [*table.policies.values(), table.vae])
-    base = with_overrides(cfg, [
-        f"env.benchmark={table.benchmark}", "env.dynamic=false",
-        f"evaluate.episodes={QUICK_EPISODES if quick else cfg.evaluate.episodes}",
-    ])
-    estimators = {
-        "myopic": with_overrides(base, ["env.estimator=myopic", "env.estimator_weights=''"]),
-        "vae_unet": with_overrides(base, ["env.estimator=vae_unet", f"env.estimator_weights={table.vae}"]),
-    }
-    for estimator, spec in table.policies.items():
-        trained = pretrained_info(spec, "policy")["estimator"]
-        if trained != estimator:
-            raise PretrainedError(f"{spec} trained with estimator {trained}, {name} takes it as its {estimator} row")
-    specs = {row: table.policies[est] if policy == "drl" else policy for row, (policy, est) in ROWS.items()}
-    runs = {est: paired_run(c, [s for row, s in specs.items() if ROWS[row][1] == est]) for est, c in estimators.items()}
-    logs = {}
-    for est, run in runs.items():
-        got = run(log)
-        for label, spec in run.specs.items():
-            row = next(r for r, s in specs.items() if s == spec and ROWS[r][1] == est)
-            logs[row] = replace(got[label], method=row)
-    logs = {row: logs[row] for row in ROWS}
     out = Path(out)
+    cfg = with_overrides(cfg, [f"evaluate.episodes={QUICK_EPISODES if quick else cfg.evaluate.episodes}"])
+    if name in ERROR_TABLES:
+        return _reproduce_errors(ERROR_TABLES[name], cfg, out, log=log)
+    if name in TABLES:
+        return _reproduce_table(TABLES[name], cfg, out, log=log)
+    return FIGURES[name](cfg, out, log=log)
+
+
+def _reproduce_table(table: AblationTable, cfg: ExperimentConfig, out: Path, *, log: TextIO | None) -> dict:
+    """Table 8 or 9: the four rows, the evaluation's files and the two margins."""
+    _check_shipped(table.name, _needed(table, ROWS))
+    runs, logs = _ablation(table, cfg, ROWS, log)
     out.mkdir(parents=True, exist_ok=True)
-    for est, c in estimators.items():
-        (out / f"config_{est}.yaml").write_text(dump_config(c))
-    summary = write_evaluation(base, {row: (specs[row], ROWS[row][1]) for row in ROWS}, logs, out)
-    figures = {"table": name, "episodes": base.evaluate.episodes,
+    for est, run in runs.items():
+        (out / f"config_{est}.yaml").write_text(dump_config(run.cfg))
+    base = next(iter(runs.values())).cfg
+    summary = write_evaluation(base, {row: (_spec(table, row), ROWS[row][1]) for row in ROWS}, logs, out)
+    figures = {"table": table.name, "episodes": base.evaluate.episodes,
                "scores": {row: summary["methods"][row]["score"]["mean"] for row in ROWS}}
     for key, a, b in MARGINS:
-        figures[key] = float(np.mean(logs[a].final["score"]) / np.mean(logs[b].final["score"]) - 1.0)
-        figures[f"{key}_p"] = paired_wilcoxon(logs[a].final["score"], logs[b].final["score"])[1]
-    (out / f"{name}.md").write_text(_markdown(table, summary, figures))
-    (out / f"{name}.json").write_text(json.dumps(figures, indent=2) + "\n")
+        figures[key], figures[f"{key}_p"] = _margin(logs[a].final["score"], logs[b].final["score"])
+    (out / f"{table.name}.md").write_text(_markdown(table, summary, figures))
+    (out / f"{table.name}.json").write_text(json.dumps(figures, indent=2) + "\n")
     return figures
+
+
+def _reproduce_fig13(cfg: ExperimentConfig, out: Path, *, log: TextIO | None) -> dict:
+    """Fig. 13: the four rows' missions on both benchmarks, and the step at which each mission converged."""
+    tables = (TABLES["table8"], TABLES["table9"])
+    _check_shipped("fig13", [spec for table in tables for spec in _needed(table, ROWS)])
+    figures = {"table": "fig13", "episodes": cfg.evaluate.episodes, "converged_within": CONVERGED, "benchmarks": {}}
+    curves, marks = {row: {} for row in ROWS}, {row: {} for row in ROWS}
+    for table in tables:
+        _, logs = _ablation(table, cfg, ROWS, log)
+        steps = {row: steps_within(g.steps["score"], g.final["score"], CONVERGED) for row, g in logs.items()}
+        got = {"steps": {row: mean_ci(s) for row, s in steps.items()}}
+        for key, a, b in SOONER:
+            got[key], got[f"{key}_p"] = _margin(steps[a], steps[b])
+        figures["benchmarks"][table.benchmark] = got
+        for row, g in logs.items():
+            curves[row][table.benchmark] = step_curve(g.steps["score"])
+            marks[row][table.benchmark] = got["steps"][row][0]
+    out.mkdir(parents=True, exist_ok=True)
+    panels = tuple((t.benchmark, f"{t.benchmark}: {SCORE_LABEL}") for t in tables)
+    render_curves(out / "fig13.png", curves, panels, xlabel="step", marks=marks,
+                  title=f"Fig. 13: the ablation's missions, {cfg.evaluate.episodes} paired episodes each "
+                        f"(dashed: within {CONVERGED:.0%} of the final score)")
+    (out / "fig13.md").write_text(_fig13_markdown(tables, figures))
+    (out / "fig13.json").write_text(json.dumps(figures, indent=2) + "\n")
+    return figures
+
+
+def _reproduce_fleet(cfg: ExperimentConfig, out: Path, *, log: TextIO | None) -> dict:
+    """DRL + VAE against Greedy + VAE on the static algae bloom at every size of FLEET_SIZES."""
+    table = TABLES["table9"]
+    _check_shipped("fleet", _needed(table, FLEET_ROWS))
+    key, a, b = MARGINS[0]
+    figures = {"table": "fleet", "episodes": cfg.evaluate.episodes, "sizes": list(FLEET_SIZES),
+               "scores": {row: [] for row in FLEET_ROWS}, "ci95": {row: [] for row in FLEET_ROWS}, key: [], f"{key}_p": []}
+    for size in FLEET_SIZES:
+        _, logs = _ablation(table, with_overrides(cfg, [f"env.n_agents={size}"]), FLEET_ROWS, log)
+        for row in FLEET_ROWS:
+            mean, half = mean_ci(logs[row].final["score"])
+            figures["scores"][row].append(mean)
+            figures["ci95"][row].append(half)
+        margin, p = _margin(logs[a].final["score"], logs[b].final["score"])
+        figures[key].append(margin)
+        figures[f"{key}_p"].append(p)
+    out.mkdir(parents=True, exist_ok=True)
+    render_by_size(out / "fleet.png", list(FLEET_SIZES), {row: (figures["scores"][row], figures["ci95"][row])
+                   for row in FLEET_ROWS}, ylabel=f"final {SCORE_LABEL}",
+                   title=f"{table.benchmark}, {cfg.evaluate.episodes} paired episodes per fleet size")
+    (out / "fleet.md").write_text(_fleet_markdown(table, figures))
+    (out / "fleet.json").write_text(json.dumps(figures, indent=2) + "\n")
+    return figures
+
+
+def _needed(table: AblationTable, rows) -> list[str]:
+    """The shipped models `rows` of `table` patrol with: the DRL policies, then the VAE-UNet."""
+    drl = [spec for est, spec in table.policies.items() if ("drl", est) in (ROWS[row] for row in rows)]
+    return [*drl, table.vae]
+
+
+def _spec(table: AblationTable, row: str) -> str:
+    """The method spec of `row`: the shipped DRL policy of its estimator, or the planner's name."""
+    policy, estimator = ROWS[row]
+    return table.policies[estimator] if policy == "drl" else policy
+
+
+def _ablation(table: AblationTable, cfg: ExperimentConfig, rows, log: TextIO | None) -> tuple[dict, dict]:
+    """`rows` on the table's benchmark, paired: (estimator -> its PairedRun, row -> MethodLog in the order of `rows`)."""
+    base = with_overrides(cfg, [f"env.benchmark={table.benchmark}", "env.dynamic=false"])
+    settings = {"myopic": ["env.estimator=myopic", "env.estimator_weights=''"],
+                "vae_unet": ["env.estimator=vae_unet", f"env.estimator_weights={table.vae}"]}
+    for estimator, spec in table.policies.items():
+        if ("drl", estimator) not in (ROWS[row] for row in rows):
+            continue
+        trained = pretrained_info(spec, "policy")["estimator"]
+        if trained != estimator:
+            raise PretrainedError(f"{spec} trained with estimator {trained}, {table.name} takes it as its {estimator} row")
+    runs, logs = {}, {}
+    for estimator, overrides in settings.items():
+        mine = [row for row in rows if ROWS[row][1] == estimator]
+        if not mine:
+            continue
+        runs[estimator] = run = paired_run(with_overrides(base, overrides), [_spec(table, row) for row in mine])
+        got = run(log)
+        for label, spec in run.specs.items():
+            row = next(r for r in mine if _spec(table, r) == spec)
+            logs[row] = replace(got[label], method=row)
+    return runs, {row: logs[row] for row in rows}
+
+
+def _margin(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """mean(a) / mean(b) - 1 and the paired Wilcoxon p of a against b."""
+    return float(np.mean(a) / np.mean(b) - 1.0), paired_wilcoxon(a, b)[1]
 
 
 def _check_shipped(name: str, needed: list[str]) -> None:
@@ -149,11 +242,11 @@ def _check_shipped(name: str, needed: list[str]) -> None:
         raise PretrainedError(f"{name} needs {', '.join(missing)}, not shipped; shipped: {', '.join(shipped()) or 'none'}")
 
 
-def _reproduce_errors(table: ErrorTable, cfg: ExperimentConfig, out: Path, *, quick: bool, log: TextIO | None) -> dict:
+def _reproduce_errors(table: ErrorTable, cfg: ExperimentConfig, out: Path, *, log: TextIO | None) -> dict:
     """The models' RMSE on paired NRPP missions (`models compare`, the GP refit at the table's steps only)."""
     _check_shipped(table.name, [table.vae])
     cfg = with_overrides(benchmark_config(cfg, table.benchmark, None), [f"env.estimator_weights={table.vae}"])
-    episodes = QUICK_EPISODES if quick else cfg.evaluate.episodes
+    episodes = cfg.evaluate.episodes
     summary = compare_models(cfg, out, models=ERROR_MODELS, episodes=episodes, steps=ERROR_STEPS, gp_every=ERROR_STEPS,
                              vae=table.vae, **({"log": log} if log is not None else {}))
     rmse = {m: [summary["tables"][m]["rmse"][at][0] for at in ("p33", "p66", "p100")] for m in ERROR_MODELS}
@@ -203,3 +296,47 @@ def _markdown(table: AblationTable, summary: dict, figures: dict) -> str:
         lines.append(f"| {a} against {b} | {figures[key]:+.1%} | {figures[key + '_p']:.3g} | {paper:+.1%} |")
     lines += ["", "The mission curves (Fig. 13): `mission.png`; every pair's test: `summary.md`, `wilcoxon.csv`."]
     return "\n".join(lines) + "\n"
+
+
+def _fig13_markdown(tables: tuple[AblationTable, ...], figures: dict) -> str:
+    """fig13.md: each row's steps to converge on each benchmark, then the VAE's head start against the paper's."""
+    lines = [
+        "# Fig. 13: how soon each method's score converges", "",
+        f"{figures['episodes']} paired episodes per benchmark, ε = 0. Converged: the first mission step at which an "
+        f"episode's score is within {CONVERGED:.0%} of its final value; mean ± half-width of the 95 % CI over episodes.", "",
+        "| Method | " + " | ".join(f"{t.benchmark}: steps" for t in tables) + " |", "|---|" + "---|" * len(tables),
+    ]
+    for row in ROWS:
+        cells = [f"{figures['benchmarks'][t.benchmark]['steps'][row][0]:.1f} ± "
+                 f"{figures['benchmarks'][t.benchmark]['steps'][row][1]:.1f}" for t in tables]
+        lines.append(f"| {row} | " + " | ".join(cells) + " |")
+    lines += ["", "| Claim | benchmark | ours | p (Wilcoxon, paired) | paper |", "|---|---|---|---|---|"]
+    for key, a, b in SOONER:
+        for t in tables:
+            got = figures["benchmarks"][t.benchmark]
+            paper = f"{PAPER_SOONER:+.0%}" if key == SOONER[0][0] else "-"
+            lines.append(f"| {a} against {b} | {t.benchmark} | {got[key]:+.1%} | {got[key + '_p']:.3g} | {paper} |")
+    lines += ["", "Negative: sooner. The curves, the dashed lines at the mean step of convergence: `fig13.png`."]
+    return "\n".join(lines) + "\n"
+
+
+def _fleet_markdown(table: AblationTable, figures: dict) -> str:
+    """fleet.md: both rows' final scores at every fleet size, and DRL + VAE's margin."""
+    key = MARGINS[0][0]
+    lines = [
+        "# DRL + VAE against Greedy + VAE by fleet size", "",
+        f"{table.benchmark}, {figures['episodes']} paired episodes per size, ε = 0; the policy "
+        f"`{table.policies['vae_unet']}` trained with 4 agents. Final w×(ω0+ω1), mean ± half-width of the 95 % CI; "
+        "lower is better.", "",
+        "| agents | " + " | ".join(FLEET_ROWS) + " | DRL + VAE against Greedy + VAE | p (Wilcoxon, paired) |",
+        "|---|" + "---|" * (len(FLEET_ROWS) + 2),
+    ]
+    for i, size in enumerate(figures["sizes"]):
+        cells = [f"{figures['scores'][row][i]:.3f} ± {figures['ci95'][row][i]:.4f}" for row in FLEET_ROWS]
+        lines.append(f"| {size} | " + " | ".join(cells) + f" | {figures[key][i]:+.1%} | {figures[key + '_p'][i]:.3g} |")
+    lines += ["", "The same as a picture: `fleet.png`."]
+    return "\n".join(lines) + "\n"
+
+
+#: The figures `reproduce` writes besides the tables.
+FIGURES = {"fig13": _reproduce_fig13, "fleet": _reproduce_fleet}

@@ -31,11 +31,12 @@ def render_mission(path: Path, curves: Mapping[str, Mapping[str, tuple[np.ndarra
 
 def render_curves(
     path: Path, curves: Mapping[str, Mapping[str, tuple[np.ndarray, np.ndarray]]], panels: tuple, *, title: str,
-    xlabel: str, from_zero: bool = False,
+    xlabel: str, from_zero: bool = False, marks: Mapping[str, Mapping[str, float]] | None = None,
 ) -> Path:
     """One panel per (metric key, label) of `panels`: each method's mean over the mission with its CI band.
 
-    curves[method][metric] = (mean, CI half-width), indexed by step; `from_zero` starts the y axes at 0.
+    curves[method][metric] = (mean, CI half-width), indexed by step; `from_zero` starts the y axes at 0;
+    marks[method][metric] = a step drawn as a dashed line in the method's colour.
     """
     fig, axes = plt.subplots(1, len(panels), figsize=(12, 4.4), constrained_layout=True)
     for ax, (key, label) in zip(axes, panels, strict=True):
@@ -44,6 +45,8 @@ def render_curves(
             x = np.arange(len(mean))
             ax.plot(x, mean, color=colour, lw=1.5, label=method)
             ax.fill_between(x, mean - half, mean + half, color=colour, alpha=0.25, lw=0)
+            if marks is not None:
+                ax.axvline(marks[method][key], color=colour, lw=1.0, ls="--")
         ax.set_xlabel(xlabel)
         ax.set_ylabel(label)
         if from_zero:
@@ -93,6 +96,24 @@ def render_finals(path: Path, finals: Mapping[str, np.ndarray], *, ylabel: str, 
     ax.set_ylabel(ylabel)
     ax.grid(axis="y", alpha=0.3)
     ax.set_title(title, fontsize=11)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def render_by_size(
+    path: Path, sizes: list[int], scores: Mapping[str, tuple[list[float], list[float]]], *, ylabel: str, title: str
+) -> Path:
+    """Each method's final score (mean and 95 % CI) against the fleet size."""
+    fig, ax = plt.subplots(figsize=(6.4, 4.4), constrained_layout=True)
+    for colour, (method, (mean, half)) in zip(_colours(len(scores)), scores.items()):
+        ax.errorbar(sizes, mean, yerr=half, color=colour, marker="o", capsize=3, lw=1.5, label=method)
+    ax.set_xticks(sizes)
+    ax.set_xlabel("agents")
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.suptitle(title, fontsize=11)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)

@@ -12,7 +12,7 @@ from distpatrol.pretrained import ship
 
 @pytest.fixture
 def table9_shelf(tmp_path, monkeypatch, tiny_vae):
-    """Untrained stand-ins for table 9's three models, shipped on a shelf of their own, on the tests' small lake."""
+    """Untrained stand-ins for tables 8 and 9's six models, shipped on a shelf of their own, on the tests' small lake."""
     from distpatrol.agents.dqn.networks import DuelingQNetwork
     from distpatrol.agents.dqn.weights import POLICY_FILE, save_network
     from distpatrol.config.load import load_config
@@ -23,12 +23,13 @@ def table9_shelf(tmp_path, monkeypatch, tiny_vae):
     lake, vae = tiny_vae
     cfg = load_config(ExperimentConfig, "configs/smoke.yaml", ["env.benchmark=algae_bloom", f"env.map={lake}"])
     env = make_vec_env(cfg.env, cfg.benchmark, seed=0)
-    for name, estimator, weights in (("algae-myopic", "myopic", ""), ("algae-vae", "vae_unet", "pretrained:vae-algae")):
-        net = DuelingQNetwork(len(env.channels), env.height, env.width, "fast")
-        (tmp_path / name).mkdir()
-        file = save_network(net, tmp_path / name / POLICY_FILE, layout=cfg.env.observation)
-        ship(name, file, {"kind": "policy", "estimator": estimator, "estimator_weights": weights})
-    ship("vae-algae", vae, {"kind": "vae"})
+    for bench in ("algae", "wqp"):
+        for name, estimator, weights in ((f"{bench}-myopic", "myopic", ""), (f"{bench}-vae", "vae_unet", f"pretrained:vae-{bench}")):
+            net = DuelingQNetwork(len(env.channels), env.height, env.width, "fast")
+            (tmp_path / name).mkdir()
+            file = save_network(net, tmp_path / name / POLICY_FILE, layout=cfg.env.observation)
+            ship(name, file, {"kind": "policy", "estimator": estimator, "estimator_weights": weights})
+        ship(f"vae-{bench}", vae, {"kind": "vae"})
     return cfg
 
 
@@ -85,7 +86,48 @@ def test_table4_scores_the_four_models_on_the_same_missions(table9_shelf, tmp_pa
 
 def test_the_command_offers_every_table_and_only_those():
     from distpatrol.cli import build_parser
-    from distpatrol.launch.reproduce import ERROR_TABLES, TABLES
+    from distpatrol.launch.reproduce import ERROR_TABLES, FIGURES, TABLES
 
     (reproduce,) = [a for a in build_parser()._subparsers._group_actions[0].choices["reproduce"]._actions if a.dest == "name"]
-    assert tuple(reproduce.choices) == (*ERROR_TABLES, *TABLES)
+    assert tuple(reproduce.choices) == (*ERROR_TABLES, *TABLES, *FIGURES)
+
+
+def test_fig13_finds_when_each_mission_converged_on_both_benchmarks(table9_shelf, tmp_path, one_torch_thread):
+    from distpatrol.launch.reproduce import CONVERGED, ROWS, SOONER, reproduce
+
+    figures = reproduce("fig13", table9_shelf, tmp_path / "out")
+    assert figures["table"] == "fig13" and figures["converged_within"] == CONVERGED
+    assert list(figures["benchmarks"]) == ["shekel", "algae_bloom"]
+    steps = table9_shelf.env.max_distance / table9_shelf.env.movement_length
+    for got in figures["benchmarks"].values():
+        assert list(got["steps"]) == list(ROWS)
+        assert all(0 < mean <= steps * 1.5 for mean, _ in got["steps"].values())
+        for key, a, b in SOONER:
+            assert got[key] == pytest.approx(got["steps"][a][0] / got["steps"][b][0] - 1.0)
+            assert 0.0 <= got[f"{key}_p"] <= 1.0
+    text = (tmp_path / "out" / "fig13.md").read_text()
+    assert "| DRL + VAE against DRL + Myopic | algae_bloom |" in text and "-30%" in text
+    assert (tmp_path / "out" / "fig13.png").stat().st_size > 0
+
+
+def test_steps_within_is_the_first_step_close_to_the_final_value():
+    import numpy as np
+
+    from distpatrol.evaluation.stats import steps_within
+
+    values = np.array([[0.0, 0.5, 0.96, 0.9, 1.0, np.nan], [0.0, 2.0, 1.9, 2.0, 2.0, 2.0]])
+    assert steps_within(values, np.array([1.0, 2.0]), 0.05).tolist() == [2, 1]
+
+
+def test_fleet_compares_drl_and_greedy_with_the_vae_at_every_size(table9_shelf, tmp_path, monkeypatch, one_torch_thread):
+    from distpatrol.launch import reproduce as module
+
+    monkeypatch.setattr(module, "FLEET_SIZES", (2, 3))
+    figures = module.reproduce("fleet", table9_shelf, tmp_path / "out")
+    assert figures["sizes"] == [2, 3] and list(figures["scores"]) == list(module.FLEET_ROWS)
+    drl, greedy = (figures["scores"][row] for row in module.FLEET_ROWS)
+    assert len(drl) == len(greedy) == 2 and drl != greedy
+    assert figures["drl_vae_vs_greedy_vae"] == pytest.approx([d / g - 1.0 for d, g in zip(drl, greedy)])
+    text = (tmp_path / "out" / "fleet.md").read_text()
+    assert "| 3 | " in text and "pretrained:algae-vae" in text
+    assert (tmp_path / "out" / "fleet.png").stat().st_size > 0
