@@ -73,6 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="table4-6: the importance models' RMSE (static algae, WQP, dynamic algae); table8-9: the ablation on WQP and on the static algae bloom; fig13: both ablations' missions and how soon each converges; fleet: DRL + VAE against Greedy + VAE at 2 to 8 agents")
     rp.add_argument("--config", type=Path, default=None, help="YAML config file; none means the defaults (episodes: evaluate.episodes)")
     rp.add_argument("--quick", action="store_true", help="16 paired episodes instead of evaluate.episodes (a minute or two)")
+    rp.add_argument("--train", action="store_true", help="retrain every model it uses first, by the command recorded in each model's info, under <out>/train (hours), and evaluate those")
     rp.add_argument("--json", action="store_true", help="print the figures as one JSON object on the last line")
     rp.add_argument("-o", "--out", type=Path, default=None, help="output folder (default: <run.out_dir>/reproduce/<timestamp>)")
     rp.add_argument("overrides", nargs="*", default=[], help=OVERRIDES_HELP)
@@ -334,7 +335,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
     cfg = _load(args)
     out = _run_folder(cfg, args.out, "reproduce")
-    figures = reproduce(args.name, cfg, out, quick=args.quick)
+    figures = reproduce(args.name, cfg, out, quick=args.quick, train=args.train)
     print((out / f"{args.name}.md").read_text())
     if args.json:
         print(json.dumps(figures))

@@ -14,6 +14,7 @@ from distpatrol.config.schema import ExperimentConfig
 from distpatrol.evaluation.stats import mean_ci, paired_wilcoxon, step_curve, steps_within
 from distpatrol.importance.compare_run import benchmark_config, compare_models
 from distpatrol.launch.evaluate import paired_run, write_evaluation
+from distpatrol.launch.retrain import retrain
 from distpatrol.pretrained import PretrainedError, pretrained_info, shipped
 from distpatrol.viz.evaluation import render_by_size, render_curves
 
@@ -100,6 +101,8 @@ MARGINS = (("drl_vae_vs_greedy_vae", "DRL + VAE", "Greedy + VAE"), ("drl_vae_vs_
 SOONER = (("drl_vae_vs_drl_myopic", "DRL + VAE", "DRL + Myopic"), ("greedy_vae_vs_greedy_myopic", "Greedy + VAE", "Greedy + Myopic"))
 
 
+#: The figures `reproduce` writes besides the tables, and the ablation tables whose models each one uses.
+FIGURES = {"fig13": ("table8", "table9"), "fleet": ("table9",)}
 #: Fleet sizes of `reproduce fleet`.
 FLEET_SIZES = (2, 3, 4, 6, 8)
 #: The rows `reproduce fleet` compares at every fleet size, on the static algae bloom (Table 9's models).
@@ -111,23 +114,38 @@ PAPER_SOONER = -0.30
 SCORE_LABEL = "$w \\times (\\omega_0 + \\omega_1)$"
 
 
-def reproduce(name: str, cfg: ExperimentConfig, out: Path, *, quick: bool = False, log: TextIO | None = None) -> dict:
-    """Table or figure `name` from the shipped models into `out`: `out`/NAME.md and NAME.json; returns its figures.
+def reproduce(
+    name: str, cfg: ExperimentConfig, out: Path, *, quick: bool = False, train: bool = False, log: TextIO | None = None
+) -> dict:
+    """Table or figure `name` into `out`: `out`/NAME.md and NAME.json; returns its figures.
 
-    Every shipped model it needs is checked before any episode runs (PretrainedError names a missing one).
+    Every shipped model it needs is checked before any episode runs (PretrainedError names a missing one); with
+    `train` each is retrained first by its recorded command, under `out`/train, and the retrained ones are evaluated.
     """
     out = Path(out)
     cfg = with_overrides(cfg, [f"evaluate.episodes={QUICK_EPISODES if quick else cfg.evaluate.episodes}"])
     if name in ERROR_TABLES:
-        return _reproduce_errors(ERROR_TABLES[name], cfg, out, log=log)
-    if name in TABLES:
-        return _reproduce_table(TABLES[name], cfg, out, log=log)
-    return FIGURES[name](cfg, out, log=log)
+        table = ERROR_TABLES[name]
+        _check_shipped(name, [table.vae])
+        if train:
+            table = replace(table, vae=retrain([table.vae], [], out / "train", log)[table.vae])
+        return _reproduce_errors(table, cfg, out, log=log)
+    tables = [TABLES[t] for t in FIGURES.get(name, (name,))]
+    rows = FLEET_ROWS if name == "fleet" else tuple(ROWS)
+    _check_shipped(name, [spec for table in tables for spec in _needed(table, rows)])
+    for table in tables:
+        _check_estimators(table, rows)
+    if train:
+        tables = [_retrained(table, rows, out / "train", log) for table in tables]
+    if name == "fig13":
+        return _reproduce_fig13(tables, cfg, out, log=log)
+    if name == "fleet":
+        return _reproduce_fleet(tables[0], cfg, out, log=log)
+    return _reproduce_table(tables[0], cfg, out, log=log)
 
 
 def _reproduce_table(table: AblationTable, cfg: ExperimentConfig, out: Path, *, log: TextIO | None) -> dict:
     """Table 8 or 9: the four rows, the evaluation's files and the two margins."""
-    _check_shipped(table.name, _needed(table, ROWS))
     runs, logs = _ablation(table, cfg, ROWS, log)
     out.mkdir(parents=True, exist_ok=True)
     for est, run in runs.items():
@@ -143,10 +161,8 @@ def _reproduce_table(table: AblationTable, cfg: ExperimentConfig, out: Path, *, 
     return figures
 
 
-def _reproduce_fig13(cfg: ExperimentConfig, out: Path, *, log: TextIO | None) -> dict:
+def _reproduce_fig13(tables: list[AblationTable], cfg: ExperimentConfig, out: Path, *, log: TextIO | None) -> dict:
     """Fig. 13: the four rows' missions on both benchmarks, and the step at which each mission converged."""
-    tables = (TABLES["table8"], TABLES["table9"])
-    _check_shipped("fig13", [spec for table in tables for spec in _needed(table, ROWS)])
     figures = {"table": "fig13", "episodes": cfg.evaluate.episodes, "converged_within": CONVERGED, "benchmarks": {}}
     curves, marks = {row: {} for row in ROWS}, {row: {} for row in ROWS}
     for table in tables:
@@ -169,10 +185,8 @@ def _reproduce_fig13(cfg: ExperimentConfig, out: Path, *, log: TextIO | None) ->
     return figures
 
 
-def _reproduce_fleet(cfg: ExperimentConfig, out: Path, *, log: TextIO | None) -> dict:
-    """DRL + VAE against Greedy + VAE on the static algae bloom at every size of FLEET_SIZES."""
-    table = TABLES["table9"]
-    _check_shipped("fleet", _needed(table, FLEET_ROWS))
+def _reproduce_fleet(table: AblationTable, cfg: ExperimentConfig, out: Path, *, log: TextIO | None) -> dict:
+    """DRL + VAE against Greedy + VAE on the table's benchmark at every size of FLEET_SIZES."""
     key, a, b = MARGINS[0]
     figures = {"table": "fleet", "episodes": cfg.evaluate.episodes, "sizes": list(FLEET_SIZES),
                "scores": {row: [] for row in FLEET_ROWS}, "ci95": {row: [] for row in FLEET_ROWS}, key: [], f"{key}_p": []}
@@ -200,6 +214,22 @@ def _needed(table: AblationTable, rows) -> list[str]:
     return [*drl, table.vae]
 
 
+def _check_estimators(table: AblationTable, rows) -> None:
+    """PretrainedError when a shipped DRL policy of `rows` trained with another estimator than its row's."""
+    for spec in _needed(table, rows)[:-1]:
+        estimator = next(est for est, s in table.policies.items() if s == spec)
+        trained = pretrained_info(spec, "policy")["estimator"]
+        if trained != estimator:
+            raise PretrainedError(f"{spec} trained with estimator {trained}, {table.name} takes it as its {estimator} row")
+
+
+def _retrained(table: AblationTable, rows, folder: Path, log: TextIO | None) -> AblationTable:
+    """`table` with the models `rows` need retrained under `folder` (`retrain`)."""
+    trained = retrain([table.vae], _needed(table, rows)[:-1], folder, log)
+    return replace(table, policies={est: trained.get(spec, spec) for est, spec in table.policies.items()},
+                   vae=trained[table.vae])
+
+
 def _spec(table: AblationTable, row: str) -> str:
     """The method spec of `row`: the shipped DRL policy of its estimator, or the planner's name."""
     policy, estimator = ROWS[row]
@@ -211,12 +241,6 @@ def _ablation(table: AblationTable, cfg: ExperimentConfig, rows, log: TextIO | N
     base = with_overrides(cfg, [f"env.benchmark={table.benchmark}", "env.dynamic=false"])
     settings = {"myopic": ["env.estimator=myopic", "env.estimator_weights=''"],
                 "vae_unet": ["env.estimator=vae_unet", f"env.estimator_weights={table.vae}"]}
-    for estimator, spec in table.policies.items():
-        if ("drl", estimator) not in (ROWS[row] for row in rows):
-            continue
-        trained = pretrained_info(spec, "policy")["estimator"]
-        if trained != estimator:
-            raise PretrainedError(f"{spec} trained with estimator {trained}, {table.name} takes it as its {estimator} row")
     runs, logs = {}, {}
     for estimator, overrides in settings.items():
         mine = [row for row in rows if ROWS[row][1] == estimator]
@@ -338,5 +362,3 @@ def _fleet_markdown(table: AblationTable, figures: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-#: The figures `reproduce` writes besides the tables.
-FIGURES = {"fig13": _reproduce_fig13, "fleet": _reproduce_fleet}
