@@ -17,7 +17,7 @@ from distpatrol.config.schema import ReplayConfig
 from distpatrol.replay.buffer import ReplayBuffer
 from distpatrol.replay.service import ReplayService
 from distpatrol.replay.snapshot import release_freed_memory
-from distpatrol.transport.codec import Codec, Limits
+from distpatrol.transport.codec import SCHEMA_VERSION, STEP_HEADER, Codec, Limits, StepHeader
 from distpatrol.transport.keys import Keys
 from distpatrol.types import StepBatch
 
@@ -202,16 +202,16 @@ class _Forger:
             return key, NESTING_AT[int(rng.integers(len(NESTING_AT)))] + b"\x91" * depth + b"\x00"
         if kind == "huge_length":
             return key, b"\xc6\xff\xff\xff\xf0" + rng.bytes(64)  # a bin declaring ~4 GiB
-        if kind == "wrong_dtype":  # rewards (the only float32 array) declared float64
-            return key, _replace_once(valid, b"\xa3<f4", b"\xa3<f8")
-        if kind == "wrong_shape":  # an agent too many in the actions
-            return key, codec.encode_step_batch(dataclasses.replace(batch, actions=np.zeros((len(batch.lakes), self.n + 1), np.int8)))
+        if kind == "wrong_dtype":  # as long as rewards (float32 on the wire) sent as float64 would make it
+            return key, valid + bytes(4 * batch.rewards.size)
+        if kind == "wrong_shape":  # a header naming an agent too many
+            return key, _reheaded(valid, n_agents=self.n + 1)
         if kind in ("nan_reward", "inf_reward"):
             rewards = batch.rewards.copy()
             rewards.flat[int(rng.integers(rewards.size))] = np.nan if kind == "nan_reward" else np.inf
             return key, codec.encode_step_batch(dataclasses.replace(batch, rewards=rewards))
         if kind == "bad_version":
-            return key, _replace_once(valid, b"\xa1v\x01", b"\xa1v\x02")
+            return key, _reheaded(valid, schema=SCHEMA_VERSION + 1)
         if kind == "replayed_seq":
             return key, valid
         if kind == "other_worker":
@@ -223,20 +223,19 @@ class _Forger:
             return "priorities", codec.encode_priorities(index, generation, np.full(64, np.nan))
         if kind == "priorities_negative":
             return "priorities", codec.encode_priorities(index, generation, -np.ones(64))
-        if kind == "priorities_wrong_dtype":
+        if kind == "priorities_wrong_dtype":  # as short as priorities (float64 on the wire) sent as float32 make it
             good = codec.encode_priorities(index, generation, np.ones(64))
-            return "priorities", _replace_once(good, b"\xa3<f8", b"\xa3<f4")
+            return "priorities", good[: len(good) - 4 * 64]
         if kind == "priorities_too_many":
             many = np.arange(self.limits.max_sample + 1)
             return "priorities", codec.encode_priorities(many, many, np.ones(len(many)))
         raise ValueError(f"unknown hostile kind {kind!r}")
 
 
-def _replace_once(data: bytes, old: bytes, new: bytes) -> bytes:
-    """`data` with its one occurrence of `old` replaced (ValueError when it has not exactly one)."""
-    if data.count(old) != 1:
-        raise ValueError(f"expected one {old!r} in the message, found {data.count(old)}")
-    return data.replace(old, new)
+def _reheaded(frame: bytes, **changes) -> bytes:
+    """A StepBatch frame with fields of its header (codec.StepHeader) changed."""
+    header = StepHeader._make(STEP_HEADER.unpack_from(frame))._replace(**changes)
+    return STEP_HEADER.pack(*header) + frame[STEP_HEADER.size :]
 
 
 def _rss_bytes() -> int:

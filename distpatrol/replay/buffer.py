@@ -266,7 +266,7 @@ class ReplayBuffer:
 
 def _batch_arrays(batch: StepBatch) -> tuple:
     """The fields of `batch` that `kernels.add_batch` reads, in its order (rewards, terminated and actions
-    C-contiguous, as it views them unowned)."""
+    C-contiguous, the layout it is compiled for)."""
     return (
         np.asarray(batch.lakes, dtype=np.int64), np.asarray(batch.first, dtype=bool),
         np.asarray(batch.valid, dtype=bool), batch.state.active, np.ascontiguousarray(batch.rewards),

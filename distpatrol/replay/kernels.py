@@ -5,8 +5,6 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from distpatrol.unowned import unowned
-
 #: add_batch status: stored.
 STORED = 0
 #: add_batch status: a lake of the batch has no stream yet; nothing changed (make its stream, then call again).
@@ -71,12 +69,7 @@ def add_batch(
         transition found twice is listed twice), the transition slots written, the completed
         transitions dropped for capacity and the live ones overwritten.
     """
-    lakes, first, valid, active, step_rewards, step_terminated, step_actions, version = batch
-    # unowned views (`distpatrol.unowned`) for the helpers called per lake and agent; the owners are arguments
-    rewards, terminated, actions = unowned(step_rewards), unowned(step_terminated), unowned(step_actions)
-    streams = (unowned(streams[0]), unowned(streams[1]), unowned(streams[2]), unowned(streams[3]), unowned(streams[4]),
-               unowned(streams[5]), unowned(streams[6]), unowned(streams[7]), unowned(streams[8]))
-    powers = unowned(powers)
+    lakes, first, valid, active, rewards, terminated, actions, version = batch
     last_slot = streams[0]
     none = np.empty(0, np.int64)
     n_lakes, n_agents = valid.shape
@@ -101,8 +94,7 @@ def add_batch(
     rows = rows[:n_rows]
     if n_rows > len(ring):
         return TOO_MANY_STATES, pending, rows, none, none, 0, 0
-    completed = np.empty(pending + n_lakes * n_agents, DONE)
-    done = unowned(completed)  # its owner is used last, below
+    done = np.empty(pending + n_lakes * n_agents, DONE)
     m = np.int64(0)
     nobody = np.zeros(n_agents, np.bool_)
     for s in broken:  # a gap: every pending transition of the worker completes, its streams unlink
@@ -124,7 +116,7 @@ def add_batch(
             done, m, streams, ids[i], moving[i], actions[i], rewards[i], terminated[i], version, slots[r],
             ring[slots[r]], pending, powers,
         )
-    written, overflow, evicted = _insert(completed[:m], ring, outgoing, records, live, generation, cursor)
+    written, overflow, evicted = _insert(done[:m], ring, outgoing, records, live, generation, cursor)
     return STORED, pending, rows, orphans, written, overflow, evicted
 
 

@@ -20,8 +20,6 @@ from distpatrol.transport.keys import Keys
 _UNLIMITED_SHARE = 2**62
 #: Transitions keys whose worker id a service keeps parsed (a flood of other keys is parsed each time).
 _KNOWN_KEYS = 1024
-#: The sender of a message on a key that names no worker, for Codec.read_step_batch: every batch is another's.
-_NO_WORKER = -2
 
 
 class ReplayService:
@@ -45,7 +43,6 @@ class ReplayService:
     def __init__(self, buffer: ReplayBuffer, codec: Codec, keys: Keys, *, n_workers: int = 1):
         self.buffer = buffer
         self.codec = codec
-        codec.warm_up()  # load the compiled checks before the first message, not during it
         self.keys = keys
         self.n_workers = n_workers
         self.gated = buffer.limiter.samples_per_insert is not None
@@ -61,7 +58,7 @@ class ReplayService:
         self._credits = None
         self.credits_published = 0
         self.drops = DropCounts()
-        """Messages rejected, by reason (the codec's reasons, plus `duplicate` and `worker`: on another worker's key)."""
+        """Messages rejected, by reason: the codec's, plus `worker` and `duplicate` (`_refused`)."""
         self.messages = 0
         """Valid transition messages taken in."""
         self.ingested = 0
@@ -121,14 +118,14 @@ class ReplayService:
         """Decode a transitions message and insert it; returns the agent-transitions inserted (0 when dropped)."""
         if self.ingest_delay_s:
             time.sleep(self.ingest_delay_s)
+        try:
+            batch = self.codec.decode_step_batch(payload)
+        except DecodeError as error:
+            self.drops.add(error.reason)
+            return 0
         worker = self._key_workers.get(key)
         if worker is None:
             worker = self._worker_of(key)
-        sender = _NO_WORKER if worker is None else worker  # refused on the header first: no arrays checked for it
-        batch = self.codec.read_step_batch(payload, sender, self.buffer.next_seq.get(sender, 0))
-        if type(batch) is DecodeError:  # a refusal returned, not raised: floods cost less
-            self.drops.add(batch.reason)
-            return 0
         with self.lock:
             if self._refused(worker, batch.worker, batch.seq):
                 return 0
@@ -147,7 +144,7 @@ class ReplayService:
         return worker
 
     def _refused(self, key_worker: int | None, worker: int, seq: int) -> bool:
-        """Count and refuse a batch on another worker's key, or one whose sequence number was taken in already."""
+        """Count and refuse a batch on another worker's key (None: a key naming no worker), or a seq taken in already."""
         if key_worker != worker:
             self.drops.add("worker")  # a batch must arrive on its own worker's key
             return True
@@ -177,9 +174,10 @@ class ReplayService:
 
     def apply_priorities(self, key: str, payload: bytes) -> int:
         """Write back new priorities of sampled slots still holding the same transitions; returns how many applied."""
-        msg = self.codec.read_priorities(payload)
-        if type(msg) is DecodeError:
-            self.drops.add(msg.reason)
+        try:
+            msg = self.codec.decode_priorities(payload)
+        except DecodeError as error:
+            self.drops.add(error.reason)
             return 0
         with self.lock:
             applied = self.buffer.update_priorities(msg.index, msg.generation, msg.priorities)

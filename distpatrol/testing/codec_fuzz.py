@@ -13,12 +13,7 @@ from pathlib import Path
 import atheris
 import numpy as np
 
-with atheris.instrument_imports(
-    include=["distpatrol.transport.codec"],
-    exclude=[
-        "distpatrol.transport.checks", "distpatrol.transport.screen", "distpatrol.transport.skim", "distpatrol.unowned",
-    ],
-):  # numba compiles those four
+with atheris.instrument_imports(include=["distpatrol.transport"]):  # the whole decoder, nothing left out
     from distpatrol.transport.codec import Codec, DecodeError, Limits
 
 from distpatrol.types import Sample, SampleInfo, StepBatch, StepState, WeightsMsg

@@ -1,1 +1,1 @@
-"""The data plane: key expressions, the strict msgpack codec, and the loopback and Zenoh transports."""
+"""The data plane: key expressions, the codec (binary frames and strict msgpack), and the loopback and Zenoh transports."""

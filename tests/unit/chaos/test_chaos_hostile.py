@@ -19,7 +19,7 @@ def test_every_hostile_kind_is_refused_counted_and_kept_out_of_the_buffer():
     assert 0 < result["floor_rate_ratio"] and 0 < result["valid_rate_ratio"] and 0 < result["probe_rate_ratio"]
     assert set(result["refusal_us_by_kind"]) == set(KINDS) and min(result["refusal_us_by_kind"].values()) > 0
     # each kind lands on the reason that names it
-    assert {"malformed", "oversized", "dtype", "shape", "non_finite", "version", "duplicate", "worker", "value"} <= set(
+    assert {"malformed", "oversized", "shape", "non_finite", "version", "duplicate", "worker", "value"} <= set(
         result["dropped_by_reason"]
     )
 
@@ -44,10 +44,10 @@ def test_each_kind_is_refused_for_its_own_reason():
 
     expected = {
         "random_bytes": "malformed", "truncated": "malformed", "oversized": "oversized", "deep_nesting": "malformed",
-        "huge_length": "malformed", "wrong_dtype": "dtype", "wrong_shape": "shape", "nan_reward": "non_finite",
+        "huge_length": "malformed", "wrong_dtype": "malformed", "wrong_shape": "shape", "nan_reward": "non_finite",
         "inf_reward": "non_finite", "bad_version": "version", "replayed_seq": "duplicate", "other_worker": "worker",
         "priorities_random": "malformed", "priorities_nan": "non_finite", "priorities_negative": "value",
-        "priorities_wrong_dtype": "dtype", "priorities_too_many": "shape",
+        "priorities_wrong_dtype": "malformed", "priorities_too_many": "shape",
     }
     assert set(expected) == set(KINDS)
     limits = Limits(n_agents=2, height=9, width=11, trail_length=3, max_message_bytes=1 << 20)

@@ -80,15 +80,16 @@ def test_a_replayed_message_counts_as_a_duplicate(cfg, bus):
     assert service.buffer.gaps == 0
 
 
-def test_a_replayed_or_misrouted_message_is_refused_on_its_header_before_its_arrays(cfg, bus):
+def test_a_replayed_misrouted_or_faulty_message_is_refused_and_counted_once(cfg, bus):
     service, actor, keys, sent = _two_steps_sent(cfg, bus)
     batch = service.codec.decode_step_batch(sent[1])
     rewards = batch.rewards.copy()
-    rewards[0] = np.nan  # a fault in the arrays, which the header's is met before
+    rewards[0] = np.nan
     bad = service.codec.encode_step_batch(dataclasses.replace(batch, rewards=rewards))
-    LoopbackTransport(bus).publisher(keys.transitions(0)).put(bad)  # replayed
-    LoopbackTransport(bus).publisher(keys.transitions(1)).put(bad)  # worker 0's batch on worker 1's key
-    assert service.stats()["dropped"] == {"duplicate": 1, "worker": 1}
+    LoopbackTransport(bus).publisher(keys.transitions(0)).put(sent[1])  # replayed
+    LoopbackTransport(bus).publisher(keys.transitions(1)).put(sent[1])  # worker 0's batch on worker 1's key
+    LoopbackTransport(bus).publisher(keys.transitions(0)).put(bad)  # replayed too, but its arrays refuse it first
+    assert service.stats()["dropped"] == {"duplicate": 1, "worker": 1, "non_finite": 1}
     actor.step()
     assert service.stats()["messages"] == actor.messages_sent
 
