@@ -43,7 +43,7 @@ def _add_config_args(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser with every subcommand."""
+    """The argument parser with every subcommand, one builder per command group."""
     parser = argparse.ArgumentParser(
         prog="distpatrol",
         description="Distributed actor-learner training and simulation for lake-patrolling ASV fleets.",
@@ -51,14 +51,33 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"distpatrol {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for add in (_add_train, _add_evaluate, _add_reproduce, _add_simulate, _add_config, _add_render, _add_models, _add_vae,
+                _add_bench, _add_chaos):
+        add(sub)
+    return parser
 
-    train = sub.add_parser("train", help="train the shared DQN fleet policy (backend local or ray)", formatter_class=_formatter)
+
+def _command(sub, name: str, help: str, func=None) -> argparse.ArgumentParser:
+    """A subcommand `name` with the shared help formatter, run by `func` (None: a group of subcommands)."""
+    p = sub.add_parser(name, help=help, formatter_class=_formatter)
+    if func is not None:
+        p.set_defaults(func=func)
+    return p
+
+
+def _add_json(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--json", action="store_true", help="print only the JSON object")
+
+
+def _add_train(sub) -> None:
+    train = _command(sub, "train", "train the shared DQN fleet policy (backend local or ray)", _cmd_train)
     _add_config_args(train)
     train.add_argument("-o", "--out", type=Path, default=None, help="run folder (default: <run.out_dir>/<run.name>/<timestamp>)")
     train.add_argument("--resume", type=Path, default=None, metavar="RUN_DIR", help="continue the run in RUN_DIR from its newest checkpoint (its config.yaml, then --config and overrides)")
-    train.set_defaults(func=_cmd_train)
 
-    ev = sub.add_parser("evaluate", help="paired evaluation of policies and planners (Tables 8-9, Figs. 10-14)", formatter_class=_formatter)
+
+def _add_evaluate(sub) -> None:
+    ev = _command(sub, "evaluate", "paired evaluation of policies and planners (Tables 8-9, Figs. 10-14)", _cmd_evaluate)
     _add_config_args(ev)
     ev.add_argument("--policy", action="append", required=True, help="checkpoint|run folder|pretrained:NAME|greedy|vrp|lawnmower|nrpp|random; repeat or comma-separate to compare")
     ev.add_argument("--estimator", default=None, help="importance estimator (overrides env.estimator; None: the one a pretrained policy trained with, else the config's)")
@@ -66,9 +85,10 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--episodes", type=int, default=None, help="episodes per method (default: evaluate.episodes)")
     ev.add_argument("--fleet-size", type=int, default=None, help="evaluate with this many agents (the policy may have trained with another)")
     ev.add_argument("-o", "--out", type=Path, default=None, help="output folder (default: <run.out_dir>/evaluate/<timestamp>)")
-    ev.set_defaults(func=_cmd_evaluate)
 
-    rp = sub.add_parser("reproduce", help="one of the paper's tables or figures from the shipped weights, beside the paper's values (last line: JSON with --json)", formatter_class=_formatter)
+
+def _add_reproduce(sub) -> None:
+    rp = _command(sub, "reproduce", "one of the paper's tables or figures from the shipped weights, beside the paper's values (last line: JSON with --json)", _cmd_reproduce)
     rp.add_argument("name", choices=("table4", "table5", "table6", "table8", "table9", "fig13", "fleet"),
                     help="table4-6: the importance models' RMSE (static algae, WQP, dynamic algae); table8-9: the ablation on WQP and on the static algae bloom; fig13: both ablations' missions and how soon each converges; fleet: DRL + VAE against Greedy + VAE at 2 to 8 agents")
     rp.add_argument("--config", type=Path, default=None, help="YAML config file; none means the defaults (episodes: evaluate.episodes)")
@@ -77,24 +97,23 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--json", action="store_true", help="print the figures as one JSON object on the last line")
     rp.add_argument("-o", "--out", type=Path, default=None, help="output folder (default: <run.out_dir>/reproduce/<timestamp>)")
     rp.add_argument("overrides", nargs="*", default=[], help=OVERRIDES_HELP)
-    rp.set_defaults(func=_cmd_reproduce)
 
-    sim = sub.add_parser("simulate", help="run episodes with a random safe fleet and draw them", formatter_class=_formatter)
+
+def _add_simulate(sub) -> None:
+    sim = _command(sub, "simulate", "run episodes with a random safe fleet and draw them", _cmd_simulate)
     _add_config_args(sim)
     sim.add_argument("-o", "--out", type=Path, default=None, help="output folder (default: <run.out_dir>/<run.name>/<timestamp>)")
-    sim.set_defaults(func=_cmd_simulate)
 
-    cfg = sub.add_parser("config", help="inspect configurations", formatter_class=_formatter)
-    cfg_sub = cfg.add_subparsers(dest="config_command", required=True, metavar="ACTION")
-    show = cfg_sub.add_parser("show", help="print the resolved config as YAML", formatter_class=_formatter)
-    _add_config_args(show)
-    show.set_defaults(func=_cmd_config_show)
-    describe = cfg_sub.add_parser("describe", help="list every key with its type, default and meaning", formatter_class=_formatter)
-    describe.set_defaults(func=_cmd_config_describe)
 
-    render = sub.add_parser("render", help="draw pictures", formatter_class=_formatter)
-    render_sub = render.add_subparsers(dest="render_command", required=True, metavar="WHAT")
-    re_ = render_sub.add_parser("episode", help="one episode of a policy or planner as an animated GIF", formatter_class=_formatter)
+def _add_config(sub) -> None:
+    actions = _command(sub, "config", "inspect configurations").add_subparsers(dest="config_command", required=True, metavar="ACTION")
+    _add_config_args(_command(actions, "show", "print the resolved config as YAML", _cmd_config_show))
+    _command(actions, "describe", "list every key with its type, default and meaning", _cmd_config_describe)
+
+
+def _add_render(sub) -> None:
+    what = _command(sub, "render", "draw pictures").add_subparsers(dest="render_command", required=True, metavar="WHAT")
+    re_ = _command(what, "episode", "one episode of a policy or planner as an animated GIF", _cmd_render_episode)
     _add_config_args(re_)
     re_.add_argument("--policy", required=True, help="one method as evaluate takes it: checkpoint|run folder|pretrained:NAME|greedy|vrp|lawnmower|nrpp|random")
     re_.add_argument("--estimator", default=None, help="importance estimator (None: the one a pretrained policy trained with, else the config's)")
@@ -102,8 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
     re_.add_argument("--seed", type=int, default=0, help="episode seed (evaluate's episode i has seed evaluate.seed + i)")
     re_.add_argument("--fps", type=float, default=10.0, help="frames per second")
     re_.add_argument("-o", "--out", type=Path, default=Path("episode.gif"), help="GIF to write")
-    re_.set_defaults(func=_cmd_render_episode)
-    rb = render_sub.add_parser("benchmark", help="draw a ground-truth field (a strip of frames when dynamic)", formatter_class=_formatter)
+    rb = _command(what, "benchmark", "draw a ground-truth field (a strip of frames when dynamic)", _cmd_render_benchmark)
     rb.add_argument("--benchmark", choices=("shekel", "algae_bloom"), default="algae_bloom", help="ground truth")
     rb.add_argument("--seed", type=int, default=0, help="episode seed")
     rb.add_argument("--map", default="ypacarai_south", help="lake map name or path")
@@ -111,11 +129,11 @@ def build_parser() -> argparse.ArgumentParser:
     rb.add_argument("--frames", type=int, default=6, help="frames in a dynamic strip")
     rb.add_argument("--every", type=int, default=40, help="env steps between dynamic frames")
     rb.add_argument("-o", "--out", type=Path, default=Path("benchmark.png"), help="PNG to write")
-    rb.set_defaults(func=_cmd_render_benchmark)
 
-    models = sub.add_parser("models", help="importance models (paper §5.2)", formatter_class=_formatter)
-    models_sub = models.add_subparsers(dest="models_command", required=True, metavar="ACTION")
-    ms = models_sub.add_parser("ship", help="seal a trained policy or VAE-UNet into the package as pretrained:NAME", formatter_class=_formatter)
+
+def _add_models(sub) -> None:
+    actions = _command(sub, "models", "importance models (paper §5.2)").add_subparsers(dest="models_command", required=True, metavar="ACTION")
+    ms = _command(actions, "ship", "seal a trained policy or VAE-UNet into the package as pretrained:NAME", _cmd_models_ship)
     ms.add_argument("name", help="the model's name (pretrained:NAME)")
     ms.add_argument("source", type=Path, help="a run or checkpoint folder (--kind policy) or a vae.safetensors (--kind vae)")
     ms.add_argument("--kind", choices=("policy", "vae"), required=True, help="what SOURCE holds")
@@ -123,15 +141,9 @@ def build_parser() -> argparse.ArgumentParser:
     ms.add_argument("--command", required=True, help="the exact command that trained it")
     ms.add_argument("--commit", required=True, help="the commit of the code that trained it")
     ms.add_argument("--summary", type=Path, default=None, help="its figures: an evaluate summary.json (a policy) or a models compare one (a VAE-UNet)")
-    ms.set_defaults(func=_cmd_models_ship)
-    mc = models_sub.add_parser(
-        "compare", help="paired RMSE / weighted RMSE of the models on the same NRPP missions (Fig. 7, Tables 4-6, Fig. 8)",
-        formatter_class=_formatter,
-    )
+    mc = _command(actions, "compare", "paired RMSE / weighted RMSE of the models on the same NRPP missions (Fig. 7, Tables 4-6, Fig. 8)", _cmd_models_compare)
     _add_config_args(mc)
-    mc.add_argument(
-        "--benchmark", default=None, choices=BENCHMARK_NAMES, help="ground truth; None keeps the config's"
-    )
+    mc.add_argument("--benchmark", default=None, choices=BENCHMARK_NAMES, help="ground truth; None keeps the config's")
     mc.add_argument("--episodes", type=int, default=100, help="paired missions")
     mc.add_argument("--models", default="myopic,rknn,gp,vae_unet", help="comma-separated estimators")
     mc.add_argument("--vae", type=Path, default=None, help="VAE-UNet weights file; without it vae_unet is skipped")
@@ -142,11 +154,13 @@ def build_parser() -> argparse.ArgumentParser:
     mc.add_argument("--seed", type=int, default=None, help="episode i uses seed + i; None = evaluate.seed")
     mc.add_argument("--weight-floor", type=float, default=0.1, help="weighted RMSE weights clip(omega1, floor, 1)")
     mc.add_argument("-o", "--out", type=Path, default=None, help="output folder; None = <run.out_dir>/models/<timestamp>")
-    mc.set_defaults(func=_cmd_models_compare)
 
-    vae = sub.add_parser("vae", help="the VAE-UNet importance model: dataset, training, tuning (paper §4.7, §5.2)", formatter_class=_formatter)
-    vae_sub = vae.add_subparsers(dest="vae_command", required=True, metavar="ACTION")
-    vd = vae_sub.add_parser("dataset", help="ground truths paired with NRPP missions, as VAE inputs (resumable)", formatter_class=_formatter)
+
+def _add_vae(sub) -> None:
+    actions = _command(sub, "vae", "the VAE-UNet importance model: dataset, training, tuning (paper §4.7, §5.2)").add_subparsers(
+        dest="vae_command", required=True, metavar="ACTION"
+    )
+    vd = _command(actions, "dataset", "ground truths paired with NRPP missions, as VAE inputs (resumable)", _cmd_vae_dataset)
     _add_config_args(vd)
     vd.add_argument("--benchmark", default=None, choices=BENCHMARK_NAMES, help="ground truth; None = env.benchmark (and env.dynamic)")
     vd.add_argument("--train", type=int, default=3000, help="training ground truths")
@@ -155,8 +169,7 @@ def build_parser() -> argparse.ArgumentParser:
     vd.add_argument("--chunk", type=int, default=50, help="ground truths per chunk file and per vectorized env")
     vd.add_argument("--workers", type=int, default=None, help="processes; None = min(2, CPUs)")
     vd.add_argument("-o", "--out", type=Path, required=True, help="dataset folder (re-running the same command finishes it)")
-    vd.set_defaults(func=_cmd_vae_dataset)
-    vt = vae_sub.add_parser("train", help="train a VAE-UNet on a dataset folder (resumable)", formatter_class=_formatter)
+    vt = _command(actions, "train", "train a VAE-UNet on a dataset folder (resumable)", _cmd_vae_train)
     _add_config_args(vt)
     vt.add_argument("--data", type=Path, required=True, help="dataset folder of `distpatrol vae dataset`")
     vt.add_argument("--epochs", type=int, default=None, help="epochs in all; None = vae.epochs")
@@ -164,102 +177,100 @@ def build_parser() -> argparse.ArgumentParser:
     vt.add_argument("--init", type=Path, default=None,
                     help="VAE-UNet weights to start from (e.g. another lake's vae.safetensors); None = random")
     vt.add_argument("-o", "--out", type=Path, default=None, help="run folder; an existing run is continued (default: <run.out_dir>/vae/<timestamp>)")
-    vt.set_defaults(func=_cmd_vae_train)
-    vu = vae_sub.add_parser("tune", help="TPE search of lr and the loss weights on validation MSE (needs the tune extra)", formatter_class=_formatter)
+    vu = _command(actions, "tune", "TPE search of lr and the loss weights on validation MSE (needs the tune extra)", _cmd_vae_tune)
     _add_config_args(vu)
     vu.add_argument("--data", type=Path, required=True, help="dataset folder of `distpatrol vae dataset`")
     vu.add_argument("--trials", type=int, default=30, help="optuna trials")
     vu.add_argument("--epochs", type=int, default=3, help="epochs per trial")
     vu.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"), help="torch device")
     vu.add_argument("-o", "--out", type=Path, default=None, help="output folder (default: <run.out_dir>/vae_tune/<timestamp>)")
-    vu.set_defaults(func=_cmd_vae_tune)
 
-    bench = sub.add_parser("bench", help="throughput benchmarks (last line: one JSON object)", formatter_class=_formatter)
-    bench_sub = bench.add_subparsers(dest="bench_command", required=True, metavar="TARGET")
-    be = bench_sub.add_parser("env", help="VecPatrolEnv agent-steps/s with a random safe fleet", formatter_class=_formatter)
+
+def _add_bench(sub) -> None:
+    targets = _command(sub, "bench", "throughput benchmarks (last line: one JSON object)").add_subparsers(
+        dest="bench_command", required=True, metavar="TARGET"
+    )
+    be = _command(targets, "env", "VecPatrolEnv agent-steps/s with a random safe fleet", _cmd_bench_env)
     _add_config_args(be)
     be.add_argument("--steps", type=int, default=1500, help="vectorized steps to time")
-    be.add_argument("--json", action="store_true", help="print only the JSON object")
-    be.set_defaults(func=_cmd_bench_env)
-    bc = bench_sub.add_parser("consensus", help="closest approach of every pair of boats during each move, and stays, per policy", formatter_class=_formatter)
+    _add_json(be)
+    bc = _command(targets, "consensus", "closest approach of every pair of boats during each move, and stays, per policy", _cmd_bench_consensus)
     _add_config_args(bc)
     bc.add_argument("--policy", default="random,greedy,vrp,nrpp,lawnmower", help="comma-separated methods: random, planners, checkpoints")
     bc.add_argument("--steps", type=int, default=1100, help="vectorized steps per policy (env.batch lakes each)")
-    bc.add_argument("--json", action="store_true", help="print only the JSON object")
-    bc.set_defaults(func=_cmd_bench_consensus)
-    bl = bench_sub.add_parser("learner", help="double-DQN updates/s of the fast and paper presets", formatter_class=_formatter)
+    _add_json(bc)
+    bl = _command(targets, "learner", "double-DQN updates/s of the fast and paper presets", _cmd_bench_learner)
     bl.add_argument("--batch", type=int, default=64, help="transitions per update")
     bl.add_argument("--threads", type=int, default=2, help="torch CPU threads")
     bl.add_argument("--updates", type=int, default=200, help="timed updates of the fast preset")
     bl.add_argument("--paper-updates", type=int, default=5, help="timed updates of the paper preset (0 skips it)")
     bl.add_argument("--device", default="cpu", choices=("cpu", "cuda", "auto"), help="torch device")
-    bl.add_argument("--json", action="store_true", help="print only the JSON object")
-    bl.set_defaults(func=_cmd_bench_learner)
-    br = bench_sub.add_parser("replay", help="prioritized replay inserts/s and sample+update batches/s against a peer", formatter_class=_formatter)
+    _add_json(bl)
+    br = _command(targets, "replay", "prioritized replay inserts/s and sample+update batches/s against a peer", _cmd_bench_replay)
     br.add_argument("--capacity", type=int, default=200_000, help="transitions held")
     br.add_argument("--batch", type=int, default=64, help="sample batch size")
-    br.add_argument("--json", action="store_true", help="print only the JSON object")
-    br.set_defaults(func=_cmd_bench_replay)
-    bt = bench_sub.add_parser("transport", help="agent-transitions/s over Zenoh into the replay service, against raw Zenoh", formatter_class=_formatter)
+    _add_json(br)
+    bt = _command(targets, "transport", "agent-transitions/s over Zenoh into the replay service, against raw Zenoh", _cmd_bench_transport)
     bt.add_argument("--seconds", type=float, default=4.0, help="publishing time of each phase")
     bt.add_argument("--rounds", type=int, default=4, help="turns each phase takes, seconds / rounds each")
     bt.add_argument("--lakes", type=int, default=16, help="lakes per StepBatch")
     bt.add_argument("--shared-memory", action="store_true", help="let Zenoh move messages through same-host shared memory instead of TCP")
-    bt.add_argument("--json", action="store_true", help="print only the JSON object")
-    bt.set_defaults(func=_cmd_bench_transport)
-    bx = bench_sub.add_parser("e2e", help="the whole system on an embedded Ray: env, transport, replay and learner rates", formatter_class=_formatter)
+    _add_json(bt)
+    bx = _command(targets, "e2e", "the whole system on an embedded Ray: env, transport, replay and learner rates", _cmd_bench_e2e)
     _add_config_args(bx)
     bx.add_argument("--seconds", type=float, default=120.0, help="measured seconds (after the warm-up)")
     bx.add_argument("--warmup", type=float, default=15.0, help="seconds before measuring")
-    bx.add_argument("--json", action="store_true", help="print only the JSON object")
-    bx.set_defaults(func=_cmd_bench_e2e)
-    bm = bench_sub.add_parser("models", help="ms per model update at M samples, VAE inference maps/s", formatter_class=_formatter)
+    _add_json(bx)
+    bm = _command(targets, "models", "ms per model update at M samples, VAE inference maps/s", _cmd_bench_models)
     _add_config_args(bm)
     bm.add_argument("--samples", default="100,400,800", help="comma-separated sample counts M")
     bm.add_argument("--missions", type=int, default=3, help="NRPP missions timed per model and M (median)")
     bm.add_argument("--vae", type=Path, default=None, help="VAE-UNet weights; None = an untrained VAEUNet of vae.width")
     bm.add_argument("--threads", type=int, default=1, help="torch and BLAS threads of the per-model timings")
     bm.add_argument("--seconds", type=float, default=1.0, help="timing of each VAE maps/s figure")
-    bm.add_argument("--json", action="store_true", help="print only the JSON object")
-    bm.set_defaults(func=_cmd_bench_models)
-    bf = bench_sub.add_parser("floor", help="the VAE-UNet's error on a static algae dataset against the oracle that knows each lake's parameters", formatter_class=_formatter)
+    _add_json(bm)
+    bf = _command(targets, "floor", "the VAE-UNet's error on a static algae dataset against the oracle that knows each lake's parameters", _cmd_bench_floor)
     bf.add_argument("--data", type=Path, required=True, help="static algae_bloom dataset folder of `distpatrol vae dataset` (its test split)")
     bf.add_argument("--vae", type=Path, required=True, help="VAE-UNet weights (vae.safetensors)")
     bf.add_argument("--step", type=int, default=30, help="fleet step of the snapshot scored (one of the dataset's)")
     bf.add_argument("--draws", type=int, default=32, help="re-runs of each lake averaged by the oracle")
     bf.add_argument("--seed", type=int, default=0, help="seed of the oracle's re-runs and the VAE's prior draws")
-    bf.add_argument("--json", action="store_true", help="print only the JSON object")
-    bf.set_defaults(func=_cmd_bench_floor)
+    _add_json(bf)
 
-    chaos = sub.add_parser("chaos", help="fault and attack scenarios against the real roles (last line: one JSON object)", formatter_class=_formatter)
-    chaos_sub = chaos.add_subparsers(dest="chaos_command", required=True, metavar="SCENARIO")
-    ch = chaos_sub.add_parser("hostile", help="a flood of hostile messages mixed with valid traffic into the replay service", formatter_class=_formatter)
+
+def _add_chaos(sub) -> None:
+    scenarios = _command(sub, "chaos", "fault and attack scenarios against the real roles (last line: one JSON object)").add_subparsers(
+        dest="chaos_command", required=True, metavar="SCENARIO"
+    )
+
+    def scenario(name: str, help: str, run, config: bool = True, **defaults) -> argparse.ArgumentParser:
+        p = _command(scenarios, name, help, _cmd_chaos)
+        p.set_defaults(scenario=run, **defaults)
+        if config:
+            _add_config_args(p)
+        return p
+
+    ch = scenario("hostile", "a flood of hostile messages mixed with valid traffic into the replay service", _chaos_hostile, config=False)
     ch.add_argument("--hostile", type=int, default=100_000, help="hostile messages (every kind in turn)")
     ch.add_argument("--valid", type=int, default=100_000, help="valid StepBatches in each phase (clean, mixed with the hostile ones, mixed with as many empty messages)")
     ch.add_argument("--lakes", type=int, default=16, help="lakes per StepBatch")
-    ch.add_argument("--json", action="store_true", help="print only the JSON object")
-    ch.set_defaults(func=_cmd_chaos_hostile)
-    ck = chaos_sub.add_parser("worker-kill", help="SIGKILL an env worker every period during a Ray run, against a fault-free run", formatter_class=_formatter)
-    _add_config_args(ck)
+    _add_json(ch)
+    ck = scenario("worker-kill", "SIGKILL an env worker every period during a Ray run, against a fault-free run", _chaos_worker_kill)
     ck.add_argument("--minutes", type=float, default=10.0, help="timed minutes of each run")
     ck.add_argument("--period", type=float, default=60.0, help="seconds between kills")
     ck.add_argument("--warm-up", type=float, default=30.0, help="seconds before the timed window (and the first kill period)")
     ck.add_argument("-o", "--out", type=Path, default=None, help="folder of the two runs (default: runs/chaos-worker-kill/<time>)")
-    ck.add_argument("--json", action="store_true", help="print only the JSON object")
-    ck.set_defaults(func=_cmd_chaos_worker_kill)
-    cc = chaos_sub.add_parser("slow-consumer", help="slow the replay service's ingest mid-run and watch the workers wait and recover", formatter_class=_formatter)
-    _add_config_args(cc)
+    _add_json(ck)
+    cc = scenario("slow-consumer", "slow the replay service's ingest mid-run and watch the workers wait and recover", _chaos_slow_consumer)
     cc.add_argument("--warm-up", type=float, default=60.0, help="seconds before the throttle")
     cc.add_argument("--throttle", type=float, default=60.0, help="seconds the replay service is slowed")
     cc.add_argument("--after", type=float, default=60.0, help="seconds watched after the throttle")
     cc.add_argument("--delay", type=float, default=0.1, help="seconds each ingest sleeps while throttled")
     cc.add_argument("-o", "--out", type=Path, default=None, help="run folder (default: runs/chaos-slow-consumer/<time>)")
-    cc.add_argument("--json", action="store_true", help="print only the JSON object")
-    cc.set_defaults(func=_cmd_chaos_slow_consumer)
+    _add_json(cc)
     for role, what in (("replay", "the replay service: restart, refill from its snapshot, count the loss"),
                        ("learner", "the learner: restart from its last checkpoint while the workers go on")):
-        cr = chaos_sub.add_parser(f"{role}-kill", help=f"SIGKILL {what}", formatter_class=_formatter)
-        _add_config_args(cr)
+        cr = scenario(f"{role}-kill", f"SIGKILL {what}", _chaos_role_kill, role=role)
         cr.add_argument("--kill-at", type=float, default=90.0, help="seconds into the run of the kill")
         cr.add_argument("--after", type=float, default=60.0, help="seconds the run goes on after the kill")
         cr.add_argument("--snapshot-every", type=float, default=30.0, help="seconds between replay snapshots")
@@ -267,16 +278,12 @@ def build_parser() -> argparse.ArgumentParser:
         cr.add_argument("--jitter", type=float, default=0.0, help="each trial kills at --kill-at plus up to this many seconds (uniform)")
         cr.add_argument("--seed", type=int, default=0, help="seed of the trials' kill times")
         cr.add_argument("-o", "--out", type=Path, default=None, help=f"run folder (default: runs/chaos-{role}-kill/<time>)")
-        cr.add_argument("--json", action="store_true", help="print only the JSON object")
-        cr.set_defaults(func=_cmd_chaos_role_kill, role=role)
-    cs = chaos_sub.add_parser("soak", help="a long Ray run: each role's RSS, threads, open files and metric series", formatter_class=_formatter)
-    _add_config_args(cs)
+        _add_json(cr)
+    cs = scenario("soak", "a long Ray run: each role's RSS, threads, open files and metric series", _chaos_soak)
     cs.add_argument("--minutes", type=float, default=30.0, help="length of the run")
     cs.add_argument("--every", type=float, default=30.0, help="seconds between two polls of the processes")
     cs.add_argument("-o", "--out", type=Path, default=None, help="run folder (default: runs/chaos-soak/<time>)")
-    cs.add_argument("--json", action="store_true", help="print only the JSON object")
-    cs.set_defaults(func=_cmd_chaos_soak)
-    return parser
+    _add_json(cs)
 
 
 def _load(args: argparse.Namespace):
@@ -492,98 +499,88 @@ def _cmd_bench_transport(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_chaos_hostile(args: argparse.Namespace) -> int:
-    from distpatrol.chaos.hostile import chaos_hostile
-
-    result = chaos_hostile(hostile=args.hostile, valid=args.valid, lakes=args.lakes)
+def _cmd_chaos(args: argparse.Namespace) -> int:
+    """A chaos scenario (args.scenario): its summary unless --json, then its JSON object; exit status 0 when it passed."""
+    result, passed, summary = args.scenario(args)
     if not args.json:
-        print(f"{result['rejected']:,} of {result['hostile_messages']:,} hostile messages rejected and counted, "
-              f"{result['crashes']} crashes; valid ingest at {result['valid_rate_ratio']:.0%} of the clean rate "
-              f"({result['floor_rate_ratio']:.0%} with empty messages instead); "
-              f"RSS +{result['rss_growth_mib']} MiB")
+        for line in summary():
+            print(line)
     print(json.dumps(result))
-    return 0 if result["all_rejected_and_counted"] and not result["crashes"] and result["only_valid_items_in_buffer"] else 1
+    return 0 if passed else 1
 
 
 def _ray_chaos_run(args: argparse.Namespace, scenario: str):
-    """(config, run folder) of a chaos scenario on backend ray, or (None, None) after saying the config is not one."""
+    """(config, run folder) of a chaos scenario on backend ray (InputError when the config is not)."""
     cfg = _load(args)
     if cfg.backend != "ray":
-        print(f"distpatrol: error: chaos {scenario} needs backend: ray (it kills or watches the roles' own processes)", file=sys.stderr)
-        return None, None
+        raise InputError(f"chaos {scenario} needs backend: ray (it kills or watches the roles' own processes)")
     return cfg, _run_folder(cfg, args.out, f"chaos-{scenario}")
 
 
-def _cmd_chaos_worker_kill(args: argparse.Namespace) -> int:
+def _chaos_hostile(args: argparse.Namespace):
+    from distpatrol.chaos.hostile import chaos_hostile
+
+    r = chaos_hostile(hostile=args.hostile, valid=args.valid, lakes=args.lakes)
+    return r, r["all_rejected_and_counted"] and not r["crashes"] and r["only_valid_items_in_buffer"], lambda: [
+        f"{r['rejected']:,} of {r['hostile_messages']:,} hostile messages rejected and counted, "
+        f"{r['crashes']} crashes; valid ingest at {r['valid_rate_ratio']:.0%} of the clean rate "
+        f"({r['floor_rate_ratio']:.0%} with empty messages instead); RSS +{r['rss_growth_mib']} MiB"
+    ]
+
+
+def _chaos_worker_kill(args: argparse.Namespace):
     from distpatrol.chaos.worker_kill import chaos_worker_kill
 
-    cfg, out = _ray_chaos_run(args, "worker-kill")
-    if cfg is None:
-        return 2
-    result = chaos_worker_kill(cfg, out, minutes=args.minutes, period_s=args.period, warm_up_s=args.warm_up)
-    if not args.json:
-        print(f"{result['kills']} kills, recovered in {result['recovery_s']} s; throughput {result['throughput_ratio']:.0%} "
-              f"of the fault-free run; the learner's longest pause {result['learner_longest_pause_s']['with_kills']} s")
-    print(json.dumps(result))
-    return 0 if result["all_recovered"] else 1
+    r = chaos_worker_kill(*_ray_chaos_run(args, "worker-kill"), minutes=args.minutes, period_s=args.period, warm_up_s=args.warm_up)
+    return r, r["all_recovered"], lambda: [
+        f"{r['kills']} kills, recovered in {r['recovery_s']} s; throughput {r['throughput_ratio']:.0%} of the fault-free "
+        f"run; the learner's longest pause {r['learner_longest_pause_s']['with_kills']} s"
+    ]
 
 
-def _cmd_chaos_slow_consumer(args: argparse.Namespace) -> int:
+def _chaos_slow_consumer(args: argparse.Namespace):
     from distpatrol.chaos.slow_consumer import chaos_slow_consumer
 
-    cfg, out = _ray_chaos_run(args, "slow-consumer")
-    if cfg is None:
-        return 2
-    result = chaos_slow_consumer(
-        cfg, out, warm_up_s=args.warm_up, throttle_s=args.throttle, after_s=args.after, delay_s=args.delay
+    r = chaos_slow_consumer(
+        *_ray_chaos_run(args, "slow-consumer"), warm_up_s=args.warm_up, throttle_s=args.throttle, after_s=args.after,
+        delay_s=args.delay,
     )
-    if not args.json:
-        rates = result["ingest_per_s"]
-        print(f"ingest {rates['before']:,} -> {rates['throttled']:,} -> {rates['after']:,} transitions/s; back to 90 % in "
-              f"{result['recovery_s']} s; dropped {result['dropped_since_throttle'] or 'nothing'}, "
-              f"{result['gaps_since_throttle']} gaps; RSS growth {result['rss_growth_mib']} MiB")
-    print(json.dumps(result))
-    return 0 if result["recovered"] and not result["dropped_since_throttle"] and not result["gaps_since_throttle"] else 1
+    rates = r["ingest_per_s"]
+    return r, r["recovered"] and not r["dropped_since_throttle"] and not r["gaps_since_throttle"], lambda: [
+        f"ingest {rates['before']:,} -> {rates['throttled']:,} -> {rates['after']:,} transitions/s; back to 90 % in "
+        f"{r['recovery_s']} s; dropped {r['dropped_since_throttle'] or 'nothing'}, {r['gaps_since_throttle']} gaps; "
+        f"RSS growth {r['rss_growth_mib']} MiB"
+    ]
 
 
-def _cmd_chaos_role_kill(args: argparse.Namespace) -> int:
+def _chaos_role_kill(args: argparse.Namespace):
     from distpatrol.chaos.role_kill import chaos_role_kill, chaos_role_kill_trials
 
     cfg, out = _ray_chaos_run(args, f"{args.role}-kill")
-    if cfg is None:
-        return 2
     scenario = {"role": args.role, "after_s": args.after, "snapshot_every_s": args.snapshot_every}
     if args.trials > 1 or args.jitter:
-        result = chaos_role_kill_trials(
-            cfg, out, trials=args.trials, kill_at_s=args.kill_at, jitter_s=args.jitter, seed=args.seed, **scenario
-        )
-        if not args.json:
-            print(f"{args.role} killed in {result['trials']} runs: {result['passed']} passed; worst times {result['worst']}; "
-                  f"{result['messages_lost']} messages lost, {result['duplicates']} duplicates")
-        print(json.dumps(result))
-        return 0 if result["passed"] == result["trials"] else 1
-    result = chaos_role_kill(cfg, out, kill_at_s=args.kill_at, **scenario)
-    if not args.json:
-        print(f"{args.role} killed: noticed in {result['detected_s']} s, back in {result['back_s']} s, the learner trained "
-              f"again {result['learner_resumed_s']} s later, workers on new weights {result['workers_on_new_weights_s']} s "
-              f"later; {result['messages_lost']} messages lost, accounted exactly: {result['accounted_exactly']}")
-    print(json.dumps(result))
-    return 0 if result["passed"] else 1
+        r = chaos_role_kill_trials(cfg, out, trials=args.trials, kill_at_s=args.kill_at, jitter_s=args.jitter, seed=args.seed, **scenario)
+        return r, r["passed"] == r["trials"], lambda: [
+            f"{args.role} killed in {r['trials']} runs: {r['passed']} passed; worst times {r['worst']}; "
+            f"{r['messages_lost']} messages lost, {r['duplicates']} duplicates"
+        ]
+    r = chaos_role_kill(cfg, out, kill_at_s=args.kill_at, **scenario)
+    return r, r["passed"], lambda: [
+        f"{args.role} killed: noticed in {r['detected_s']} s, back in {r['back_s']} s, the learner trained again "
+        f"{r['learner_resumed_s']} s later, workers on new weights {r['workers_on_new_weights_s']} s later; "
+        f"{r['messages_lost']} messages lost, accounted exactly: {r['accounted_exactly']}"
+    ]
 
 
-def _cmd_chaos_soak(args: argparse.Namespace) -> int:
+def _chaos_soak(args: argparse.Namespace):
     from distpatrol.chaos.soak import chaos_soak
 
-    cfg, out = _ray_chaos_run(args, "soak")
-    if cfg is None:
-        return 2
-    result = chaos_soak(cfg, out, minutes=args.minutes, every_s=args.every)
-    if not args.json:
-        for role, v in result["roles"].items():
-            print(f"{role}: RSS {v['rss_mib_when_full']} -> {v['rss_mib_at_end']} MiB ({v['rss_growth']:+.1%}), "
-                  f"threads {v['threads']}, open files {v['fds']}, series {v['max_series']}")
-    print(json.dumps(result))
-    return 0 if result["rss_flat"] and result["threads_and_fds_not_growing"] and result["series_bounded"] else 1
+    r = chaos_soak(*_ray_chaos_run(args, "soak"), minutes=args.minutes, every_s=args.every)
+    return r, r["rss_flat"] and r["threads_and_fds_not_growing"] and r["series_bounded"], lambda: [
+        f"{role}: RSS {v['rss_mib_when_full']} -> {v['rss_mib_at_end']} MiB ({v['rss_growth']:+.1%}), "
+        f"threads {v['threads']}, open files {v['fds']}, series {v['max_series']}"
+        for role, v in r["roles"].items()
+    ]
 
 
 def _cmd_models_compare(args: argparse.Namespace) -> int:
