@@ -42,6 +42,8 @@ class AblationTable:
     """The shipped VAE-UNet of the benchmark."""
     paper: dict[str, tuple[float, float, float, float]]
     """Row -> the paper's score mean and 95 % CI, R² mean and 95 % CI."""
+    coverage: str = "graph"
+    """env.coverage the DRL policies trained with and every row patrols under."""
 
 
 TABLES = {
@@ -215,12 +217,18 @@ def _needed(table: AblationTable, rows) -> list[str]:
 
 
 def _check_estimators(table: AblationTable, rows) -> None:
-    """PretrainedError when a shipped DRL policy of `rows` trained with another estimator than its row's."""
+    """PretrainedError when a shipped DRL policy of `rows` trained with another estimator than its row's, or under
+    another coverage model than the table's."""
     for spec in _needed(table, rows)[:-1]:
         estimator = next(est for est, s in table.policies.items() if s == spec)
-        trained = pretrained_info(spec, "policy")["estimator"]
-        if trained != estimator:
-            raise PretrainedError(f"{spec} trained with estimator {trained}, {table.name} takes it as its {estimator} row")
+        info = pretrained_info(spec, "policy")
+        if info["estimator"] != estimator:
+            raise PretrainedError(f"{spec} trained with estimator {info['estimator']}, {table.name} takes it as its "
+                                  f"{estimator} row")
+        coverage = info["config"]["env"]["coverage"]
+        if coverage != table.coverage:
+            raise PretrainedError(f"{spec} trained with env.coverage={coverage}, {table.name} patrols with "
+                                  f"env.coverage={table.coverage}")
 
 
 def _retrained(table: AblationTable, rows, folder: Path, log: TextIO | None) -> AblationTable:
@@ -238,7 +246,7 @@ def _spec(table: AblationTable, row: str) -> str:
 
 def _ablation(table: AblationTable, cfg: ExperimentConfig, rows, log: TextIO | None) -> tuple[dict, dict]:
     """`rows` on the table's benchmark, paired: (estimator -> its PairedRun, row -> MethodLog in the order of `rows`)."""
-    base = with_overrides(cfg, [f"env.benchmark={table.benchmark}", "env.dynamic=false"])
+    base = with_overrides(cfg, [f"env.benchmark={table.benchmark}", "env.dynamic=false", f"env.coverage={table.coverage}"])
     settings = {"myopic": ["env.estimator=myopic", "env.estimator_weights=''"],
                 "vae_unet": ["env.estimator=vae_unet", f"env.estimator_weights={table.vae}"]}
     runs, logs = {}, {}

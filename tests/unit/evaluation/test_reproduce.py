@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
+import yaml
 
 from distpatrol import pretrained
 from distpatrol.pretrained import ship
@@ -15,7 +16,7 @@ def table9_shelf(tmp_path, monkeypatch, tiny_vae):
     """Untrained stand-ins for tables 8 and 9's six models, shipped on a shelf of their own, on the tests' small lake."""
     from distpatrol.agents.dqn.networks import DuelingQNetwork
     from distpatrol.agents.dqn.weights import POLICY_FILE, save_network
-    from distpatrol.config.load import load_config
+    from distpatrol.config.load import dump_config, load_config
     from distpatrol.config.schema import ExperimentConfig
     from distpatrol.launch.envs import make_vec_env
 
@@ -23,12 +24,13 @@ def table9_shelf(tmp_path, monkeypatch, tiny_vae):
     lake, vae = tiny_vae
     cfg = load_config(ExperimentConfig, "configs/smoke.yaml", ["env.benchmark=algae_bloom", f"env.map={lake}"])
     env = make_vec_env(cfg.env, cfg.benchmark, seed=0)
+    trained = yaml.safe_load(dump_config(cfg))
     for bench in ("algae", "wqp"):
         for name, estimator, weights in ((f"{bench}-myopic", "myopic", ""), (f"{bench}-vae", "vae_unet", f"pretrained:vae-{bench}")):
             net = DuelingQNetwork(len(env.channels), env.height, env.width, "fast")
             (tmp_path / name).mkdir()
             file = save_network(net, tmp_path / name / POLICY_FILE, layout=cfg.env.observation)
-            ship(name, file, {"kind": "policy", "estimator": estimator, "estimator_weights": weights})
+            ship(name, file, {"kind": "policy", "estimator": estimator, "estimator_weights": weights, "config": trained})
         ship(f"vae-{bench}", vae, {"kind": "vae"})
     return cfg
 
@@ -63,6 +65,19 @@ def test_a_missing_model_is_one_line_before_any_episode(tmp_path, monkeypatch, c
     assert code == 2 and not (tmp_path / "out").exists()
     assert err == ["distpatrol: error: table8 needs pretrained:wqp-myopic, pretrained:wqp-vae, pretrained:vae-wqp, "
                    "not shipped; shipped: none"]
+
+
+def test_a_policy_trained_under_another_coverage_model_is_refused(table9_shelf, tmp_path, monkeypatch):
+    from dataclasses import replace
+
+    from distpatrol.launch import reproduce as module
+    from distpatrol.pretrained import PretrainedError
+
+    monkeypatch.setitem(module.TABLES, "table9", replace(module.TABLES["table9"], coverage="euclidean"))
+    with pytest.raises(PretrainedError, match="pretrained:algae-myopic trained with env.coverage=graph, table9 patrols "
+                                              "with env.coverage=euclidean"):
+        module.reproduce("table9", table9_shelf, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
 
 
 def test_table4_scores_the_four_models_on_the_same_missions(table9_shelf, tmp_path, one_torch_thread, capsys):
