@@ -1,10 +1,15 @@
-"""backend: local — worker, replay and learner roles as plain objects in one process, at a fixed act/learn ratio."""
+"""backend: local — worker, replay and learner roles as plain objects in one process, at a fixed act/learn ratio.
+
+Also what both backends' training loops share: the run's log (TrainLog), its schedule of evaluations
+and checkpoints, and its ending (Schedule).
+"""
 
 from __future__ import annotations
 
 import json
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TextIO
@@ -51,6 +56,11 @@ class TrainLog:
         getattr(self, kind).append(row)
         self.live.write(kind, row)
 
+    def driver_stats(self, **figures) -> dict:
+        """The driver's figures for its metrics: episodes so far, `figures` and the latest evaluation score."""
+        last = self.evaluations[-1:]
+        return {"episodes": len(self.episodes), **figures, **({"eval_score": last[0]["score"]} if last else {})}
+
 
 def open_log(out: Path, resume_episodes: int | None = None) -> TrainLog:
     """A new run's log, or a resumed one's: its live log cut at the checkpoint's episode count and kept going."""
@@ -60,6 +70,62 @@ def open_log(out: Path, resume_episodes: int | None = None) -> TrainLog:
     for missing in range(len(record.episodes) + 1, (resume_episodes or 0) + 1):  # a log lost: only the count is known
         record.add("episodes", {"episode": missing, "score": float("nan"), "return": float("nan")})
     return record
+
+
+class Schedule:
+    """When a run evaluates and checkpoints, by finished episodes, and how it ends: the one schedule of both backends.
+
+    An evaluation is due every train.eval_every episodes (late ones catch up, one a call); a
+    checkpoint once past each multiple of train.checkpoint_every, saved as
+    checkpoints/episode_NNNNNN with its replay snapshot. `finish` saves checkpoints/final the same
+    way, `write_log` writes train_log.json. `save(folder)` saves the learner (None: it is down)
+    and `snapshot(folder, keep)` the replay buffer.
+    """
+
+    def __init__(self, cfg: ExperimentConfig, out: Path, record: TrainLog, evaluate=None):
+        t = cfg.train
+        self.cfg, self.out, self.record, self._evaluate = cfg, out, record, evaluate
+        self.next_eval = (len(record.episodes) // t.eval_every + 1) * t.eval_every
+        self.next_checkpoint = (len(record.episodes) // t.checkpoint_every + 1) * t.checkpoint_every
+
+    def over(self, updates: int) -> bool:
+        """Whether the run has its train.episodes episodes, or its learner.steps updates."""
+        steps = self.cfg.learner.steps
+        return len(self.record.episodes) >= self.cfg.train.episodes or (steps is not None and updates >= steps)
+
+    def evaluate(self, updates: int, net: Callable) -> None:
+        """Score the greedy policy of `net()` (`evaluate(cfg, net)`) if an evaluation is due."""
+        done = len(self.record.episodes)
+        if self._evaluate is None or done < self.next_eval:
+            return
+        self.record.add("evaluations", {"episode": done, "updates": updates, **self._evaluate(self.cfg, net())})
+        self.next_eval += self.cfg.train.eval_every
+
+    def checkpoint(self, save: Callable, snapshot: Callable) -> None:
+        """Save a checkpoint if one is due, the live log flushed first (it never lags a checkpoint a run may resume from)."""
+        done, every = len(self.record.episodes), self.cfg.train.checkpoint_every
+        if done < self.next_checkpoint:
+            return
+        self.record.live.flush()
+        self._save(f"episode_{done:06d}", save, snapshot)
+        self.next_checkpoint = (done // every + 1) * every
+
+    def finish(self, save: Callable, snapshot: Callable) -> None:
+        """Save the final checkpoint (record.final_checkpoint)."""
+        self.record.final_checkpoint = self._save("final", save, snapshot)
+
+    def write_log(self, **stats) -> None:
+        """train_log.json: the episodes, evaluations and updates, and `stats` (the roles' last ones)."""
+        record = self.record
+        logged = {"episodes": record.episodes, "evaluations": record.evaluations, "updates": record.updates}
+        (self.out / "train_log.json").write_text(json.dumps({**logged, **stats}, indent=1, default=float))
+
+    def _save(self, name: str, save: Callable, snapshot: Callable) -> Path | None:
+        saved = save(str(self.out / "checkpoints" / name))
+        if saved is None:
+            return None
+        snapshot_replay(self.cfg, snapshot, Path(saved))
+        return Path(saved)
 
 
 def train_local(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, evaluate=None, resume: Path | None = None) -> TrainLog:
@@ -99,13 +165,16 @@ def train_local(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, e
     roles = {"replay": [service], "learner": [learner], "worker": actors, "driver": [driver]}
     metrics = serve_metrics(cfg, out, roles) if cfg.metrics.enabled else []
     progress = Progress("train", t.episodes, log=log)
-    next_eval = (len(record.episodes) // t.eval_every + 1) * t.eval_every
-    next_ckpt = (len(record.episodes) // t.checkpoint_every + 1) * t.checkpoint_every
+    schedule = Schedule(cfg, out, record, evaluate)
+
+    def save(folder: str) -> str:
+        return learner.save(folder, *_counters(record, env_steps, credit, actors))
+
     started = time.perf_counter()
     steps_before = env_steps
     with StopRequest() as stop:
         try:
-            while len(record.episodes) < t.episodes and (cfg.learner.steps is None or learner.learner.updates < cfg.learner.steps):
+            while not schedule.over(learner.learner.updates):
                 if stop.event.is_set():
                     record.stopped_by = stop.signal
                     print(f"\n[train] {stop.signal}: checkpointing and stopping", file=log)
@@ -126,15 +195,8 @@ def train_local(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, e
                     updates = learner.learner.updates
                     if learner.loss_window and (updates % 100 == 0 or finished):
                         record.add("updates", {"updates": updates, "episode": done, "loss": learner.take_loss()})
-                    if evaluate is not None and done >= next_eval:
-                        record.add("evaluations", {"episode": done, "updates": updates, **evaluate(cfg, learner.learner.online)})
-                        next_eval += t.eval_every
-                done = len(record.episodes)
-                if done >= next_ckpt:  # after every worker's step, where a resumed run carries on exactly
-                    record.live.flush()  # the log never lags a checkpoint a run may resume from
-                    saved = learner.save(str(out / "checkpoints" / f"episode_{done:06d}"), *_counters(record, env_steps, credit, actors))
-                    snapshot_replay(cfg, service.snapshot, Path(saved))
-                    next_ckpt = (done // t.checkpoint_every + 1) * t.checkpoint_every
+                    schedule.evaluate(updates, lambda: learner.learner.online)
+                schedule.checkpoint(save, service.snapshot)  # after every worker's step, where a resumed run carries on exactly
                 elapsed = time.perf_counter() - started
                 figures = {
                     "env_steps_per_s": (env_steps - steps_before) * cfg.env.batch / elapsed,
@@ -158,11 +220,8 @@ def train_local(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, e
             record.live.close()
             for server in metrics:
                 server.close()
-            final = Path(learner.save(str(out / "checkpoints" / "final"), *_counters(record, env_steps, credit, actors)))
-            snapshot_replay(cfg, service.snapshot, final)
-            record.final_checkpoint = final
-            logged = {"episodes": record.episodes, "evaluations": record.evaluations, "updates": record.updates}
-            (out / "train_log.json").write_text(json.dumps({**logged, "replay": service.stats()}, indent=1, default=float))
+            schedule.finish(save, service.snapshot)
+            schedule.write_log(replay=service.stats())
             transport.close()
     return record
 
@@ -175,9 +234,7 @@ class _DriverStats:
 
     def stats(self) -> dict:
         """Episodes so far and the latest evaluation score."""
-        last = self.record.evaluations[-1:]
-        return {"episodes": len(self.record.episodes), "policy_lag": 0.0, "worker_restarts": 0, "role_restarts": 0,
-                **({"eval_score": last[0]["score"]} if last else {})}
+        return self.record.driver_stats(policy_lag=0.0, worker_restarts=0, role_restarts=0)
 
 
 def serve_metrics(cfg: ExperimentConfig, out: Path, roles: dict[str, list]) -> list[MetricsServer]:
