@@ -11,6 +11,7 @@ from typing import TextIO
 from distpatrol.chaos.soak import process_facts
 from distpatrol.config.schema import ExperimentConfig
 from distpatrol.launch.distributed import train_distributed
+from distpatrol.launch.hosted import HostedReplay
 
 #: Ingest must be back at this fraction of its rate before the throttle...
 RECOVERED = 0.9
@@ -41,18 +42,18 @@ class _Throttle:
         in_flight = sum(w["messages_sent"] for w in workers) - replay["messages"] - sum(replay["dropped"].values())
         for name, pid in [("replay", replay["pid"]), *((f"worker{i}", w["pid"]) for i, w in enumerate(workers))]:
             self.rss.setdefault(name, []).append((elapsed, process_facts(pid)["rss"]))
-        calls = []
+        actions = []
         if self.phase == "before" and elapsed >= self.start_s:
             self.phase, self.drops_at_start = "throttled", dict(replay["dropped"])
             self.gaps = (replay["gaps"], replay["gaps"])
-            calls.append(("replay", "set_ingest_delay", [self.delay_s]))
+            actions.append(_ingest_delay(self.delay_s))
         elif self.phase == "throttled":
             self.in_flight_max = max(self.in_flight_max, in_flight)
             if elapsed >= self.end_s:
                 self.phase = "after"
-                calls.append(("replay", "set_ingest_delay", [0.0]))
+                actions.append(_ingest_delay(0.0))
         self.drops_at_end, self.gaps = dict(replay["dropped"]), (self.gaps[0], replay["gaps"])
-        return calls
+        return actions
 
     def rate(self, until: float) -> float:
         """Agent-transitions/s ingested over the WINDOW_S seconds before `until`."""
@@ -60,6 +61,11 @@ class _Throttle:
         if len(inside) < 2 or inside[-1][0] <= inside[0][0]:
             return float("nan")
         return (inside[-1][1] - inside[0][1]) / (inside[-1][0] - inside[0][0])
+
+
+def _ingest_delay(seconds: float):
+    """The driver's action that makes every replay ingest sleep `seconds` first (0: full speed again)."""
+    return lambda roles: roles.replay.call(HostedReplay.set_ingest_delay, seconds)
 
 
 def chaos_slow_consumer(

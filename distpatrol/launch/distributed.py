@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from pathlib import Path
@@ -15,18 +14,18 @@ from distpatrol.agents.dqn.networks import DuelingQNetwork
 from distpatrol.agents.dqn.weights import load_weights_bytes
 from distpatrol.config.load import dump_config
 from distpatrol.config.schema import ExperimentConfig
-from distpatrol.launch.local import TrainLog, open_log
+from distpatrol.launch.hosted import HostedLearner, HostedReplay, HostedRole, HostedWorker
+from distpatrol.launch.local import Schedule, TrainLog, open_log
 from distpatrol.launch.progress import Progress
 from distpatrol.launch.ray_backend import RayRoles, node_ip, start_ray, stop_ray, wait
-from distpatrol.launch.signals import StopRequest
 from distpatrol.launch.roles import (
-    PERIODIC_SNAPSHOT, env_facts, make_codec, make_keys, newest_replay_snapshots, open_transport, resume_replay, snapshot_replay,
+    PERIODIC_SNAPSHOT, env_facts, make_codec, make_keys, newest_replay_snapshots, open_transport, resume_replay,
 )
+from distpatrol.launch.signals import StopRequest
 from distpatrol.launch.wiring import metrics_hosts, plan_connects
 from distpatrol.learner.checkpoint import latest_checkpoint
 from distpatrol.metrics.exporter import TARGETS_FILE, MetricsServer, write_targets
 from distpatrol.transport.codec import DecodeError
-
 
 
 class WeightsFollower:
@@ -67,141 +66,185 @@ def train_distributed(
     last stats) into `out`. On Ctrl-C or SIGTERM the workers stop first, the learner writes a
     last checkpoint, then every actor, Zenoh session, metrics port and the embedded Ray go away.
     `on_status(stats, elapsed_s)` sees every poll of the roles' stats (benchmarks use it) and may
-    return calls to make, [(role, method, args)] with role "replay" or "learner" (chaos scenarios do).
+    return actions to take on the roles, callables `action(roles)` of the RayRoles (chaos scenarios do).
     """
     out.mkdir(parents=True, exist_ok=True)
     text = dump_config(cfg)
     (out / "config.yaml").write_text(text)
-    record = open_log(out) if resume is None else None  # a resumed run's log is cut where its checkpoint was taken
-    t = cfg.train
+    # a resumed run's log is opened once the learner is restored: it is cut where its checkpoint was taken
+    driver = _Driver(cfg, out, log=log, record=open_log(out) if resume is None else None)
     started_ray = start_ray(cfg, out)
-    roles = driver = metrics = None
-    stats: dict = {}
     try:
         with StopRequest() as stop:
-            roles = RayRoles(cfg, text)
-
-            def replay_snapshot(folder: str, keep: int) -> dict | None:  # None: the replay service is down
-                return roles.replay.try_call("snapshot", folder, keep, timeout=600)
-
-            for info in (roles.replay_info, roles.learner_info):
-                if info["endpoints"]:
-                    print(f"[train] {info['role']} on node {info['node']} listens on {', '.join(info['endpoints'])}", file=log)
-            if resume is not None:
-                counters = roles.learner.call("restore", str(resume))
-                resume_replay(lambda folder: roles.replay.call("restore", folder, timeout=600), resume, log)
-                record = open_log(out, counters["episodes"])
-                for worker, saved in zip(roles.workers, counters["workers"], strict=False):
-                    if saved is not None:  # None: the worker was down at every checkpoint
-                        worker.call("restore", saved)
-            driver = open_transport(cfg, connect=plan_connects(cfg, "driver", roles.reported), role="driver")
-            follower = WeightsFollower(cfg, driver)
-            if cfg.metrics.enabled:
-                bind, shown = metrics_hosts(cfg, node_ip())
-                metrics = MetricsServer(
-                    "driver", "0", lambda: stats.get("driver", {}), host=bind, port=cfg.metrics.port, advertise=shown
-                )
-                _write_targets(out, metrics, roles)
-            for role in roles.all:
-                role.start_run()
-            progress = Progress("train", t.episodes, log=log, every_s=5.0)
-            next_eval = (len(record.episodes) // t.eval_every + 1) * t.eval_every
-            next_ckpt = (len(record.episodes) // t.checkpoint_every + 1) * t.checkpoint_every
-            begin = last_snapshot = time.monotonic()
-            snapshot: dict = {}  # the last replay snapshot's figures
+            driver.start(text, resume, evaluate)
             while not stop.event.is_set():
-                stop.event.wait(t.status_every_s)
-                for worker in roles.workers:
-                    for ep in worker.try_call("drain_episodes", default=[]):
-                        record.add("episodes", {"episode": len(record.episodes) + 1, **ep})
-                done = len(record.episodes)
-                roles.learner.try_call("set_episodes", done)
-                stats = _poll(roles)
-                learner = stats["learner"]
-                loss = roles.learner.try_call("take_loss", default=float("nan"))
-                if np.isfinite(loss):
-                    record.add("updates", {"updates": learner["updates"], "episode": done, "loss": loss})
-                failed = roles.failed()
-                for role in failed:
-                    role.restarts += 1
-                    print(f"[train] {role.name} {role.ident} crashed and is being restarted ({role.restarts})", file=log)
-                    roles.refresh(role)
-                    if role.name == "replay":
-                        _refill_replay(out, roles, log)
-                    elif role.name == "learner":
-                        _reload_learner(out, roles, log)
-                    if metrics is not None:  # its metrics moved to a new port
-                        _write_targets(out, metrics, roles)
-                    role.start_run()
-                if failed:  # the poll above may have met a restarted role before its restore: what it holds now
-                    stats = _poll(roles)
-                    learner = stats["learner"]
-                if t.replay_snapshot_every_s and time.monotonic() - last_snapshot >= t.replay_snapshot_every_s:
-                    snapshot = replay_snapshot(str(out / "replay" / PERIODIC_SNAPSHOT), t.replay_snapshots) or snapshot
-                    last_snapshot = time.monotonic()
-                if evaluate is not None and done >= next_eval:
-                    record.add("evaluations", {"episode": done, "updates": learner["updates"], **evaluate(cfg, follower.current())})
-                    next_eval += t.eval_every
-                if done >= next_ckpt:
-                    record.live.flush()  # the log never lags a checkpoint a run may resume from
-                    saved = roles.learner.try_call("save", str(out / "checkpoints" / f"episode_{done:06d}"), _counters(record, roles, stats))
-                    if saved is not None:  # None: the learner is being restarted
-                        snapshot_replay(cfg, replay_snapshot, Path(saved))
-                    next_ckpt += t.checkpoint_every
-                elapsed = time.monotonic() - begin
-                workers = stats["workers"]
-                lag = (learner["version"] - np.mean([w["policy_version"] for w in workers])) * t.weights_every
-                stats["driver"] = {
-                    "episodes": done, "policy_lag": lag, "worker_restarts": sum(w.restarts for w in roles.workers),
-                    "role_restarts": roles.replay.restarts + roles.learner.restarts,
-                    **({"replay_snapshot_s": snapshot["seconds"], "replay_snapshot_held_s": snapshot["held_s"],
-                        "replay_snapshot_bytes": snapshot["bytes"]} if snapshot else {}),
-                    **({"eval_score": record.evaluations[-1]["score"]} if record.evaluations else {}),
-                }
-                if on_status is not None:
-                    for role, method, args in on_status(stats, elapsed) or ():
-                        {"replay": roles.replay, "learner": roles.learner}[role].call(method, *args)
-                figures = {
-                    "env_steps_per_s": sum(w["env_steps"] for w in workers) * cfg.env.batch / max(elapsed, 1e-9),
-                    "updates_per_s": learner["updates_per_s"], "replay_size": stats["replay"]["size"],
-                    "epsilon": float(np.mean([w["epsilon"] for w in workers])), "loss": learner["loss"],
-                }
-                if record.live.progress_due():
-                    record.live.progress({"episode": done, "seconds": elapsed, "updates": learner["updates"],
-                                          "vae_loss": learner.get("vae_loss", float("nan")), **figures})
-                progress.update(
-                    done, env_steps_s=figures["env_steps_per_s"], updates_s=figures["updates_per_s"],
-                    replay=figures["replay_size"], lag=lag, eps=figures["epsilon"], loss=figures["loss"],
-                    eval=record.evaluations[-1]["score"] if record.evaluations else float("nan"),
-                )
-                if done >= t.episodes or (cfg.learner.steps and learner["updates"] >= cfg.learner.steps):
+                stop.event.wait(cfg.train.status_every_s)
+                driver.poll()
+                driver.recover()
+                driver.evaluate()
+                driver.checkpoint()
+                elapsed = time.monotonic() - driver.began
+                driver.report(elapsed, on_status)
+                if driver.schedule.over(driver.stats["learner"]["updates"]) or (seconds is not None and elapsed >= seconds):
                     break
-                if seconds is not None and elapsed >= seconds:
-                    break
-            record.stopped_by = stop.signal
-            if stop.signal:
-                print(f"\n[train] {stop.signal}: stopping the workers, checkpointing the learner", file=log)
-            progress.close()
-            for worker in roles.workers:  # stop stepping, but keep the sessions open until replay has everything
-                worker.call("stop")
-            wait([w.running for w in roles.workers if w.running is not None], timeout=60)
-            stats = _settle(roles)
-            final = roles.learner.call("save", str(out / "checkpoints" / "final"), _counters(record, roles, stats))
-            record.final_checkpoint = Path(final)
-            snapshot_replay(cfg, replay_snapshot, Path(final))
+            driver.finish(stop.signal)
     finally:
-        if record is not None:
-            record.live.close()
-        if driver is not None:
-            driver.close()
-        if metrics is not None:
-            metrics.close()
-        if roles is not None:
-            roles.close()
+        driver.close()
         stop_ray(started_ray)
-    logged = {"episodes": record.episodes, "evaluations": record.evaluations, "updates": record.updates}
-    (out / "train_log.json").write_text(json.dumps({**logged, "roles": stats}, indent=1, default=float))
-    return record
+    driver.schedule.write_log(roles=driver.stats)
+    return driver.record
+
+
+class _Driver:
+    """The driver's steps over the roles it placed: start, then poll, recover, evaluate, checkpoint and report; finish, close."""
+
+    def __init__(self, cfg: ExperimentConfig, out: Path, *, log: TextIO, record: TrainLog | None):
+        self.cfg, self.out, self.log, self.record = cfg, out, log, record
+        self.roles: RayRoles | None = None
+        self.transport = self.metrics = None
+        self.stats: dict = {}
+        """The roles' latest stats ("replay", "learner", "workers") and the driver's own ("driver")."""
+        self.snapshot: dict = {}
+        """The last replay snapshot's figures."""
+
+    def start(self, config_text: str, resume: Path | None, evaluate) -> None:
+        """Place the roles, resume them from the checkpoint `resume`, open the driver's transport and metrics, start the loops."""
+        cfg = self.cfg
+        roles = self.roles = RayRoles(cfg, config_text)
+        for info in (roles.replay_info, roles.learner_info):
+            if info["endpoints"]:
+                print(f"[train] {info['role']} on node {info['node']} listens on {', '.join(info['endpoints'])}", file=self.log)
+        if resume is not None:
+            counters = roles.learner.call(HostedLearner.restore, str(resume))
+            resume_replay(lambda folder: roles.replay.call(HostedReplay.restore, folder, timeout=600), resume, self.log)
+            self.record = open_log(self.out, counters["episodes"])
+            for worker, saved in zip(roles.workers, counters["workers"], strict=False):
+                if saved is not None:  # None: the worker was down at every checkpoint
+                    worker.call(HostedWorker.restore, saved)
+        self.transport = open_transport(cfg, connect=plan_connects(cfg, "driver", roles.reported), role="driver")
+        self.follower = WeightsFollower(cfg, self.transport)
+        if cfg.metrics.enabled:
+            bind, shown = metrics_hosts(cfg, node_ip())
+            self.metrics = MetricsServer(
+                "driver", "0", lambda: self.stats.get("driver", {}), host=bind, port=cfg.metrics.port, advertise=shown
+            )
+            _write_targets(self.out, self.metrics, roles)
+        for role in roles.all:
+            role.start_run()
+        self.schedule = Schedule(cfg, self.out, self.record, evaluate)
+        self.progress = Progress("train", cfg.train.episodes, log=self.log, every_s=5.0)
+        self.began = self.last_snapshot = time.monotonic()
+
+    def poll(self) -> None:
+        """Log the workers' finished episodes and the learner's loss, tell it the episode count, read every role's stats."""
+        roles, record = self.roles, self.record
+        for worker in roles.workers:
+            for ep in worker.try_call(HostedWorker.drain_episodes, default=[]):
+                record.add("episodes", {"episode": len(record.episodes) + 1, **ep})
+        done = len(record.episodes)
+        roles.learner.try_call(HostedLearner.set_episodes, done)
+        self.stats = _poll(roles)
+        loss = roles.learner.try_call(HostedLearner.take_loss, default=float("nan"))
+        if np.isfinite(loss):
+            record.add("updates", {"updates": self.stats["learner"]["updates"], "episode": done, "loss": loss})
+
+    def recover(self) -> None:
+        """Start the loops of the roles Ray restarted after a crash: a replay service refilled, a learner reloaded."""
+        failed = self.roles.failed()
+        for role in failed:
+            role.restarts += 1
+            print(f"[train] {role.name} {role.ident} crashed and is being restarted ({role.restarts})", file=self.log)
+            self.roles.refresh(role)
+            if role.name == "replay":
+                _refill_replay(self.out, self.roles, self.log)
+            elif role.name == "learner":
+                _reload_learner(self.out, self.roles, self.log)
+            if self.metrics is not None:  # its metrics moved to a new port
+                _write_targets(self.out, self.metrics, self.roles)
+            role.start_run()
+        if failed:  # the poll may have met a restarted role before its restore: what it holds now
+            self.stats = _poll(self.roles)
+
+    def evaluate(self) -> None:
+        """Score the newest weights the learner published, if an evaluation is due."""
+        self.schedule.evaluate(self.stats["learner"]["updates"], self.follower.current)
+
+    def checkpoint(self) -> None:
+        """The periodic replay snapshot (train.replay_snapshot_every_s), then the checkpoint, each when due."""
+        t = self.cfg.train
+        if t.replay_snapshot_every_s and time.monotonic() - self.last_snapshot >= t.replay_snapshot_every_s:
+            self.snapshot = self._replay_snapshot(str(self.out / "replay" / PERIODIC_SNAPSHOT), t.replay_snapshots) or self.snapshot
+            self.last_snapshot = time.monotonic()
+        self.schedule.checkpoint(self._save, self._replay_snapshot)
+
+    def report(self, elapsed: float, on_status) -> None:
+        """The driver's own stats, the status hook (and its actions), the progress row and the progress line."""
+        roles, record, stats, snapshot = self.roles, self.record, self.stats, self.snapshot
+        learner, workers = stats["learner"], stats["workers"]
+        lag = (learner["version"] - np.mean([w["policy_version"] for w in workers])) * self.cfg.train.weights_every
+        stats["driver"] = record.driver_stats(
+            policy_lag=lag, worker_restarts=sum(w.restarts for w in roles.workers),
+            role_restarts=roles.replay.restarts + roles.learner.restarts,
+            **({"replay_snapshot_s": snapshot["seconds"], "replay_snapshot_held_s": snapshot["held_s"],
+                "replay_snapshot_bytes": snapshot["bytes"]} if snapshot else {}),
+        )
+        if on_status is not None:
+            for action in on_status(stats, elapsed) or ():
+                action(roles)
+        figures = {
+            "env_steps_per_s": sum(w["env_steps"] for w in workers) * self.cfg.env.batch / max(elapsed, 1e-9),
+            "updates_per_s": learner["updates_per_s"], "replay_size": stats["replay"]["size"],
+            "epsilon": float(np.mean([w["epsilon"] for w in workers])), "loss": learner["loss"],
+        }
+        done = len(record.episodes)
+        if record.live.progress_due():
+            record.live.progress({"episode": done, "seconds": elapsed, "updates": learner["updates"],
+                                  "vae_loss": learner.get("vae_loss", float("nan")), **figures})
+        self.progress.update(
+            done, env_steps_s=figures["env_steps_per_s"], updates_s=figures["updates_per_s"],
+            replay=figures["replay_size"], lag=lag, eps=figures["epsilon"], loss=figures["loss"],
+            eval=record.evaluations[-1]["score"] if record.evaluations else float("nan"),
+        )
+
+    def finish(self, signal: str | None) -> None:
+        """Stop the workers, wait until the replay service has what they sent, save the final checkpoint."""
+        roles = self.roles
+        self.record.stopped_by = signal
+        if signal:
+            print(f"\n[train] {signal}: stopping the workers, checkpointing the learner", file=self.log)
+        self.progress.close()
+        for worker in roles.workers:  # stop stepping, but keep the sessions open until replay has everything
+            worker.call(HostedWorker.stop)
+        wait([w.running for w in roles.workers if w.running is not None], timeout=60)
+        self.stats = _settle(roles)
+        self.schedule.finish(lambda folder: roles.learner.call(HostedLearner.save, folder, self._counters()), self._replay_snapshot)
+
+    def close(self) -> None:
+        """Close the live log, the driver's transport and metrics endpoint, and every role."""
+        if self.record is not None:
+            self.record.live.close()
+        if self.transport is not None:
+            self.transport.close()
+        if self.metrics is not None:
+            self.metrics.close()
+        if self.roles is not None:
+            self.roles.close()
+
+    def _save(self, folder: str) -> str | None:
+        """Checkpoint the learner into `folder` (None: it is being restarted)."""
+        return self.roles.learner.try_call(HostedLearner.save, folder, self._counters())
+
+    def _replay_snapshot(self, folder: str, keep: int) -> dict | None:
+        """Snapshot the replay buffer into `folder` (None: the replay service is down)."""
+        return self.roles.replay.try_call(HostedReplay.snapshot, folder, keep, timeout=600)
+
+    def _counters(self) -> dict:
+        """What a resumed run needs besides the learner: the episode count and each worker's schedule and RNG."""
+        return {
+            "episodes": len(self.record.episodes),
+            "env_steps": sum(w["env_steps"] for w in self.stats["workers"]),
+            "workers": [w.saved_counters if w.closed else _fetch_counters(w) for w in self.roles.workers],
+        }
 
 
 def _settle(roles: RayRoles, timeout: float = 10.0) -> dict:
@@ -231,7 +274,7 @@ def _poll(roles: RayRoles) -> dict:
     """Every role's stats (a closed role, or one being restarted, keeps its last ones)."""
     for role in roles.all:
         if not role.closed:
-            role.last_stats = role.try_call("stats", default=role.last_stats)
+            role.last_stats = role.try_call(HostedRole.stats, default=role.last_stats)
     stats = {"replay": roles.replay.last_stats, "learner": roles.learner.last_stats}
     stats["workers"] = [w.last_stats for w in roles.workers]
     published = roles.learner.published  # a poll may already meet a restarted learner, at version 0
@@ -249,11 +292,11 @@ def _reload_learner(out: Path, roles: RayRoles, log: TextIO) -> None:
     try:
         folder = latest_checkpoint(out)
     except FileNotFoundError:
-        roles.learner.call("continue_versions", published, vae_published, timeout=600)
+        roles.learner.call(HostedLearner.continue_versions, published, vae_published, timeout=600)
         print(f"[train] no checkpoint yet: the restarted learner starts from its initial weights, as version "
               f"{published + 1} on", file=log)
         return
-    roles.learner.call("restore", str(folder), published, vae_published, timeout=600)
+    roles.learner.call(HostedLearner.restore, str(folder), published, vae_published, timeout=600)
     print(f"[train] learner restored from {folder}; its weights go out as version {published + 1} on", file=log)
 
 
@@ -261,7 +304,7 @@ def _refill_replay(out: Path, roles: RayRoles, log: TextIO) -> None:
     """Load the newest complete replay snapshot of the run into a restarted replay service (empty if none)."""
     for folder in newest_replay_snapshots(out):
         try:
-            restored = roles.replay.call("restore", str(folder), timeout=600)
+            restored = roles.replay.call(HostedReplay.restore, str(folder), timeout=600)
         except ValueError as error:  # an incomplete or altered snapshot (SnapshotError): try the next newest
             print(f"[train] {folder} cannot be used ({error})", file=log)
             continue
@@ -270,17 +313,8 @@ def _refill_replay(out: Path, roles: RayRoles, log: TextIO) -> None:
     print("[train] no usable replay snapshot: the restarted replay service starts empty", file=log)
 
 
-def _counters(record: TrainLog, roles: RayRoles, stats: dict) -> dict:
-    """What a resumed run needs besides the learner: the episode count and each worker's schedule and RNG."""
-    return {
-        "episodes": len(record.episodes),
-        "env_steps": sum(w["env_steps"] for w in stats["workers"]),
-        "workers": [w.saved_counters if w.closed else _fetch_counters(w) for w in roles.workers],
-    }
-
-
 def _fetch_counters(worker) -> dict | None:
     """A worker's counters, or its last known ones while it is being restarted (None: never known)."""
-    worker.saved_counters = worker.try_call("counters", default=worker.saved_counters)
+    worker.saved_counters = worker.try_call(HostedWorker.counters, default=worker.saved_counters)
     return worker.saved_counters
 

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import json
 import os
 import secrets
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,6 +19,7 @@ from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy  # n
 
 from distpatrol.config.load import parse_config  # noqa: E402
 from distpatrol.config.schema import ExperimentConfig  # noqa: E402
+from distpatrol.launch.hosted import HOSTED, HostedLearner, HostedReplay, HostedRole, HostedWorker  # noqa: E402
 from distpatrol.launch.wiring import LISTENING, plan_connects, plan_listeners  # noqa: E402
 
 
@@ -59,40 +60,37 @@ def node_ip() -> str:
     return ray.util.get_node_ip_address()
 
 
-class RoleHost:
-    """Hosts one role inside a Ray actor process: builds it from the config text, serves its metrics.
+class _InRay:
+    """Builds a hosted role in its Ray actor process from the driver's config text, on the node Ray placed it on."""
 
-    Every method takes and returns plain values (str, int, float, JSON text), so nothing of ours
-    needs pickling; the data itself moves over Zenoh. `listen` None: the role listens where the
-    config says, on the node Ray placed it on (transport.host auto: that node's address).
-    """
-
-    def __init__(self, role: str, config_text: str, ident: int, listen: list[str] | None, connect: list[str]):
-        from distpatrol.launch.hosted import HostedRole
-
+    def __init__(self, config_text: str, ident: int, listen: list[str] | None, connect: list[str]):
         cfg = parse_config(ExperimentConfig, config_text, source="driver config")
-        self.hosted = HostedRole(role, cfg, ident, listen=listen, connect=connect, node_ip=node_ip())
+        super().__init__(cfg, ident, listen=listen, connect=connect, node_ip=node_ip())
 
-    def ready(self) -> str:
-        """JSON: the role's node, the endpoints it listens on and its metrics endpoint (once constructed)."""
-        return json.dumps(self.hosted.describe())
 
-    def run(self) -> int:
-        """The role's loop (workers step, the learner trains; the replay service just serves)."""
-        return self.hosted.run()
+class RayReplay(_InRay, HostedReplay):
+    """The replay service's Ray actor class."""
 
-    def call(self, method: str, args_json: str = "[]") -> str:
-        """Invoke a whitelisted role method with JSON arguments; JSON result."""
-        return json.dumps(self.hosted.call(method, json.loads(args_json)), default=float)
 
-    def close(self) -> None:
-        """Stop the role, close its transport and metrics endpoint."""
-        self.hosted.close()
+class RayLearner(_InRay, HostedLearner):
+    """The learner's Ray actor class."""
+
+
+class RayWorker(_InRay, HostedWorker):
+    """An env worker's Ray actor class."""
+
+
+#: Each role's Ray actor class: its methods take and return plain values (numbers, strings, small dicts),
+#: which Ray's control plane carries; the data itself moves over Zenoh.
+ACTORS = {cls.name: ray.remote(cls) for cls in (RayReplay, RayLearner, RayWorker)}
+
+#: What a call to an actor that is down (crashed, or being restarted by Ray) or too slow to answer raises.
+DOWN = (ray.exceptions.RayActorError, ray.exceptions.ActorUnavailableError, ray.exceptions.GetTimeoutError)
 
 
 @dataclass
 class RemoteRole:
-    """A role's actor handle and its in-flight `run` call."""
+    """A role's actor handle, its in-flight `run` call and what the driver keeps of it across restarts."""
 
     name: str
     ident: int
@@ -106,25 +104,27 @@ class RemoteRole:
     """A learner's newest weights versions seen ("version", "vae_version"): a restarted one numbers on from them."""
     saved_counters: dict | None = None
 
-    def call(self, method: str, *args, timeout: float = 30.0):
-        """Call a role method and wait for its JSON result."""
-        return json.loads(ray.get(self.handle.call.remote(method, json.dumps(args)), timeout=timeout))
+    def call(self, method: Callable, *args, timeout: float = 30.0):
+        """`method` of the role's hosted class (e.g. HostedReplay.snapshot) called in its actor; waits for the result."""
+        if getattr(HOSTED[self.name], method.__name__, None) is not method:
+            raise TypeError(f"{method.__qualname__} is not a method of the {self.name} role")
+        return ray.get(getattr(self.handle, method.__name__).remote(*args), timeout=timeout)
 
-    def try_call(self, method: str, *args, default=None, timeout: float = 30.0):
+    def try_call(self, method: Callable, *args, default=None, timeout: float = 30.0):
         """Like `call`, but `default` while the actor is down (crashed, or being restarted by Ray)."""
         try:
             return self.call(method, *args, timeout=timeout)
-        except (ray.exceptions.RayActorError, ray.exceptions.ActorUnavailableError, ray.exceptions.GetTimeoutError):
+        except DOWN:
             return default
 
     def close(self, timeout: float = 30.0) -> None:
         """Keep the role's last stats (and a worker's counters), then stop its loop and close it."""
         if self.closed:
             return
-        self.last_stats = self.call("stats")
+        self.last_stats = self.call(HostedRole.stats)
         if self.name == "worker":
-            self.saved_counters = self.call("counters")
-        ray.get(self.handle.close.remote(), timeout=timeout)
+            self.saved_counters = self.call(HostedWorker.counters)
+        self.call(HostedRole.close, timeout=timeout)
         self.closed = True
 
     def start_run(self) -> None:
@@ -135,7 +135,7 @@ class RemoteRole:
 class RayRoles:
     """Places the replay service, the learner and the env workers as Ray actors in one placement group.
 
-    Each role binds on its own node and reports its endpoints from `ready()`: the replay service is
+    Each role binds on its own node and reports its endpoints from `describe()`: the replay service is
     placed and ready first, the learner dials what it reported, and the workers dial both
     (`reported`, which the driver dials too). A worker Ray restarts gets the same endpoints.
     """
@@ -146,7 +146,6 @@ class RayRoles:
         bundles += [{"CPU": r.worker_cpus} for _ in range(cfg.train.workers)]
         self.group = placement_group(bundles, strategy=r.placement)
         ray.get(self.group.ready(), timeout=60)
-        host = ray.remote(RoleHost)
 
         self.reported: dict[str, list[str]] = {}
 
@@ -158,19 +157,19 @@ class RayRoles:
             if name in LISTENING:
                 plan = ray.remote(_plan_listeners).options(num_cpus=0.001, scheduling_strategy=bundle)
                 listen = ray.get(plan.remote(config_text, name), timeout=60)
-            handle = host.options(
+            handle = ACTORS[name].options(
                 num_cpus=cpus, num_gpus=gpus, max_restarts=restarts, max_concurrency=4, scheduling_strategy=bundle,
-            ).remote(name, config_text, ident, listen, plan_connects(cfg, name, self.reported))
+            ).remote(config_text, ident, listen, plan_connects(cfg, name, self.reported))
             return RemoteRole(name, ident, handle)
 
         self.replay = place(0, r.replay_cpus, 0, r.max_restarts, "replay", 0)
-        self.replay_info = json.loads(ray.get(self.replay.handle.ready.remote(), timeout=120))
+        self.replay_info = self.replay.call(HostedRole.describe, timeout=120)
         self.reported["replay"] = self.replay_info["endpoints"]
         self.learner = place(1, r.learner_cpus, r.learner_gpus, r.max_restarts, "learner", 0)
-        self.learner_info = json.loads(ray.get(self.learner.handle.ready.remote(), timeout=120))
+        self.learner_info = self.learner.call(HostedRole.describe, timeout=120)
         self.reported["learner"] = self.learner_info["endpoints"]
         self.workers = [place(2 + w, r.worker_cpus, 0, r.max_restarts, "worker", w) for w in range(cfg.train.workers)]
-        self.worker_info = [json.loads(i) for i in ray.get([w.handle.ready.remote() for w in self.workers], timeout=120)]
+        self.worker_info = ray.get([w.handle.describe.remote() for w in self.workers], timeout=120)
 
     def refresh(self, role: RemoteRole, timeout: float = 120.0) -> dict:
         """A restarted role's facts (its new metrics endpoint among them), kept in replay_info, learner_info or worker_info.
@@ -180,7 +179,7 @@ class RayRoles:
         deadline = time.monotonic() + timeout
         while True:
             try:
-                info = json.loads(ray.get(role.handle.ready.remote(), timeout=max(deadline - time.monotonic(), 1.0)))
+                info = role.call(HostedRole.describe, timeout=max(deadline - time.monotonic(), 1.0))
                 break
             except ray.exceptions.ActorUnavailableError:
                 if time.monotonic() >= deadline:

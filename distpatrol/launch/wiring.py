@@ -67,7 +67,7 @@ def reported_endpoints(listen: Sequence[str], node_ip: str) -> tuple[str, ...]:
 
 
 def plan_connects(cfg: ExperimentConfig, role: str, reported: Mapping[str, Sequence[str]]) -> list[str]:
-    """What `role` connects to: the router (client mode), else the endpoints its peers reported from `ready()`.
+    """What `role` connects to: the router (client mode), else the endpoints its peers reported from `describe()`.
 
     The replay service is placed and ready first, then the learner (which dials it), then the
     workers and the driver; a missing report is a ValueError naming the role.

@@ -12,6 +12,7 @@ import pytest
 from distpatrol.config.load import dump_config, load_config
 from distpatrol.config.schema import ExperimentConfig
 from distpatrol.launch.distributed import train_distributed
+from distpatrol.launch.hosted import HostedLearner, HostedRole, HostedWorker
 from distpatrol.launch.roles import env_facts, make_env_actor, make_keys, make_learner_actor, make_replay_service
 from distpatrol.transport.endpoints import free_tcp_endpoint
 from distpatrol.transport.loopback import LoopbackBus, LoopbackTransport
@@ -44,13 +45,10 @@ def embedded_ray(tmp_path_factory, ray_processes, non_loopback_listeners):
 
 
 def _host(role: str, cfg: ExperimentConfig, connect: list[str]):
-    from distpatrol.launch.ray_backend import RoleHost
+    from distpatrol.launch.ray_backend import ACTORS, RemoteRole
 
-    return ray.remote(RoleHost).options(num_cpus=0.01).remote(role, dump_config(cfg), 0, [], connect)
-
-
-def _call(handle, method: str, *args):
-    return json.loads(ray.get(handle.call.remote(method, json.dumps(args)), timeout=120))
+    handle = ACTORS[role].options(num_cpus=0.01).remote(dump_config(cfg), 0, [], connect)
+    return RemoteRole(role, 0, handle)
 
 
 def test_a_worker_and_a_learner_on_ray_match_their_local_twins(embedded_ray):
@@ -82,20 +80,20 @@ def test_a_worker_and_a_learner_on_ray_match_their_local_twins(embedded_ray):
         here.subscribe(keys.transitions(0), lambda key, payload: remote_sent.append(payload))
         here.queryable(keys.sample, lambda payload: batch)
         worker, learner = _host("worker", cfg, [endpoint]), _host("learner", cfg, [endpoint])
-        assert _call(worker, "connect") is True
-        _call(worker, "start")
+        assert worker.call(HostedWorker.connect, timeout=120) is True
+        worker.call(HostedWorker.start, timeout=120)
         for _ in range(STEPS):
-            _call(worker, "step")
+            worker.call(HostedWorker.step, timeout=120)
         deadline = time.monotonic() + 10
         while len(remote_sent) < len(local_sent) and time.monotonic() < deadline:
             time.sleep(0.05)
         assert remote_sent == local_sent, "the Ray worker published other transitions than its local twin"
-        assert _call(learner, "weights_digest") == before
-        assert _call(learner, "update") is not None
-        assert _call(learner, "weights_digest") == local_learner.weights_digest()
-        for handle in (worker, learner):
-            ray.get(handle.close.remote(), timeout=60)
-            ray.kill(handle)
+        assert learner.call(HostedLearner.weights_digest, timeout=120) == before
+        assert learner.call(HostedLearner.update, timeout=120) is not None
+        assert learner.call(HostedLearner.weights_digest, timeout=120) == local_learner.weights_digest()
+        for role in (worker, learner):
+            role.call(HostedRole.close, timeout=60)
+            ray.kill(role.handle)
     finally:
         here.close()
 

@@ -156,16 +156,16 @@ def test_transitions_cross_the_veth_and_none_is_lost(netns, tmp_path, protocol):
 def _replay(args: dict) -> None:
     from distpatrol.config.load import load_config
     from distpatrol.config.schema import ExperimentConfig
-    from distpatrol.launch.hosted import HostedRole
+    from distpatrol.launch.hosted import HostedReplay
 
     cfg = load_config(ExperimentConfig, "configs/smoke.yaml", args["overrides"])
-    role = HostedRole("replay", cfg, 0, connect=[], node_ip=args["node"])
+    role = HostedReplay(cfg, 0, connect=[], node_ip=args["node"])
     try:
         print(json.dumps(role.describe()), flush=True)
         for line in sys.stdin:
             if line.strip() != "stats":
                 break
-            print(json.dumps(role.call("stats", [])), flush=True)
+            print(json.dumps(role.stats(), default=float), flush=True)
     finally:
         role.close()
 

@@ -143,11 +143,11 @@ def test_a_tls_client_without_mtls_needs_only_the_ca():
 
 @pytest.mark.zenoh
 def test_a_hosted_replay_service_with_host_auto_reports_an_endpoint_one_can_dial():
-    from distpatrol.launch.hosted import HostedRole
+    from distpatrol.launch.hosted import HostedReplay
     from distpatrol.transport.zenoh import ZenohTransport
 
     c = cfg("transport.host=auto", "metrics.host=auto")
-    role = HostedRole("replay", c, 0, connect=[], node_ip="127.0.0.1")
+    role = HostedReplay(c, 0, connect=[], node_ip="127.0.0.1")
     try:
         facts = role.describe()
         assert facts["node"] == "127.0.0.1" and facts["endpoints"] == list(role.transport.listen)
