@@ -286,11 +286,12 @@ def _add_chaos(sub) -> None:
     _add_json(cs)
 
 
-def _load(args: argparse.Namespace):
+def _load(args: argparse.Namespace, first: list[str] = ()):
+    """The config file with `first`, then the command line's overrides (which win)."""
     from distpatrol.config.load import load_config
     from distpatrol.config.schema import ExperimentConfig
 
-    return load_config(ExperimentConfig, args.config, args.overrides)
+    return load_config(ExperimentConfig, args.config, [*first, *args.overrides])
 
 
 def _run_folder(cfg, out: Path | None, kind: str | None = None) -> Path:
@@ -350,16 +351,17 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _method_config(args: argparse.Namespace, methods: list[str]):
-    """The config with --estimator (else the one the shipped policies among `methods` trained with) and --benchmark."""
+    """The config with --estimator (else the one the shipped policies among `methods` trained with) and --benchmark;
+    the coverage model they trained with unless an override sets env.coverage."""
     from distpatrol.config.load import with_overrides
     from distpatrol.importance.missions import BENCHMARKS
-    from distpatrol.launch.evaluate import trained_estimator
+    from distpatrol.launch.evaluate import trained_coverage, trained_estimator
 
     extra = [f"env.estimator={args.estimator}"] if args.estimator else trained_estimator(methods)
     if args.benchmark:
         name, dynamic = BENCHMARKS[args.benchmark]
         extra += [f"env.benchmark={name}", f"env.dynamic={str(dynamic).lower()}"]
-    return with_overrides(_load(args), extra)
+    return with_overrides(_load(args, first=trained_coverage(methods)), extra)
 
 
 def _cmd_models_ship(args: argparse.Namespace) -> int:

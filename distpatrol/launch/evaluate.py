@@ -179,6 +179,22 @@ def trained_estimator(methods: Sequence[str]) -> list[str]:
     return [f"env.estimator={estimator}"] + [f"env.estimator_weights={weights}"] * bool(weights)
 
 
+def trained_coverage(methods: Sequence[str]) -> list[str]:
+    """The override setting the coverage model the shipped policies among `methods` trained with ([] when none is).
+
+    PretrainedError when they trained with different ones: then an env.coverage override must choose.
+    """
+    found = {}
+    for spec in methods:
+        if is_pretrained(spec):
+            found.setdefault(pretrained_info(spec, "policy")["config"]["env"]["coverage"], []).append(spec)
+    if len(found) > 1:
+        said = "; ".join(f"{', '.join(specs)}: {coverage}" for coverage, specs in found.items())
+        raise PretrainedError(f"the shipped policies trained with different coverage models ({said}): choose one with "
+                              "env.coverage=...")
+    return [f"env.coverage={coverage}" for coverage in found]
+
+
 def _title(cfg: ExperimentConfig) -> str:
     """Plot title: lake, benchmark, fleet and episodes."""
     dynamic = " (dynamic)" if cfg.env.dynamic else ""

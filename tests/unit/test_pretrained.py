@@ -32,7 +32,7 @@ def _ship_policy(env, shelf, name="lake-myopic", **info):
 
     net = DuelingQNetwork(len(env.channels), env.height, env.width, "fast")
     file = save_network(net, shelf.parent / POLICY_FILE, layout=env.cfg.observation)
-    return ship(name, file, {"kind": "policy", "estimator": "myopic", **info})
+    return ship(name, file, {"kind": "policy", "estimator": "myopic", "config": {"env": {"coverage": "graph"}}, **info})
 
 
 def test_a_shipped_policy_loads_by_name(shelf, open_lake):
@@ -84,6 +84,23 @@ def test_evaluate_takes_the_estimator_a_policy_trained_with(shelf, open_lake):
     assert trained_estimator(["greedy"]) == []
     with pytest.raises(PretrainedError, match="different estimators .*choose one with --estimator"):
         trained_estimator(["pretrained:a-vae", "pretrained:a-myopic"])
+
+
+def test_evaluate_takes_the_coverage_model_a_policy_trained_with_unless_told(shelf, open_lake, capsys):
+    from distpatrol.cli import build_parser, _method_config
+    from distpatrol.launch.evaluate import trained_coverage
+
+    env = make_env(open_lake, batch=1, n_agents=1)
+    _ship_policy(env, shelf, name="a-disc", config={"env": {"coverage": "euclidean"}})
+    _ship_policy(env, shelf, name="a-graph", config={"env": {"coverage": "graph"}})
+    assert trained_coverage(["greedy", "pretrained:a-disc"]) == ["env.coverage=euclidean"]
+    assert trained_coverage(["nrpp"]) == []
+    with pytest.raises(PretrainedError, match="different coverage models .*choose one with env.coverage"):
+        trained_coverage(["pretrained:a-disc", "pretrained:a-graph"])
+    parse = build_parser().parse_args
+    assert _method_config(parse(["evaluate", "--policy", "pretrained:a-disc"]), ["pretrained:a-disc"]).env.coverage == "euclidean"
+    told = parse(["evaluate", "--policy", "pretrained:a-disc", "env.coverage=graph"])
+    assert _method_config(told, ["pretrained:a-disc"]).env.coverage == "graph"
 
 
 def test_cli_says_one_line_and_exits_2(shelf, capsys):
