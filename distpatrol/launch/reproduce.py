@@ -42,8 +42,9 @@ class AblationTable:
     """The shipped VAE-UNet of the benchmark."""
     paper: dict[str, tuple[float, float, float, float]]
     """Row -> the paper's score mean and 95 % CI, R² mean and 95 % CI."""
-    coverage: str = "graph"
-    """env.coverage the DRL policies trained with and every row patrols under."""
+    coverage: str
+    """env.coverage the DRL policies trained with and every row patrols under (the paper's tables match the authors'
+    Euclidean disc, not the graph neighbourhood the paper defines)."""
 
 
 TABLES = {
@@ -52,12 +53,14 @@ TABLES = {
         {"myopic": "pretrained:wqp-myopic", "vae_unet": "pretrained:wqp-vae"}, "pretrained:vae-wqp",
         {"DRL + Myopic": (0.484, 0.0062, 0.965, 0.0031), "DRL + VAE": (0.462, 0.0062, 0.992, 0.0008),
          "Greedy + VAE": (0.475, 0.0078, 0.992, 0.0008), "Greedy + Myopic": (0.490, 0.0096, 0.964, 0.0032)},
+        "euclidean",
     ),
     "table9": AblationTable(
         "table9", "algae_bloom", "Table 9: the ablation on the static algae bloom benchmark",
         {"myopic": "pretrained:algae-myopic", "vae_unet": "pretrained:algae-vae"}, "pretrained:vae-algae",
         {"DRL + Myopic": (0.424, 0.0036, 0.818, 0.0052), "DRL + VAE": (0.401, 0.003, 0.974, 0.0002),
          "Greedy + VAE": (0.429, 0.0074, 0.983, 0.0011), "Greedy + Myopic": (0.429, 0.0074, 0.820, 0.0066)},
+        "euclidean",
     ),
 }
 

@@ -22,7 +22,8 @@ def table9_shelf(tmp_path, monkeypatch, tiny_vae):
 
     monkeypatch.setattr(pretrained, "ROOT", tmp_path / "weights")
     lake, vae = tiny_vae
-    cfg = load_config(ExperimentConfig, "configs/smoke.yaml", ["env.benchmark=algae_bloom", f"env.map={lake}"])
+    cfg = load_config(ExperimentConfig, "configs/smoke.yaml", ["env.benchmark=algae_bloom", f"env.map={lake}",
+                                                               "env.coverage=euclidean"])
     env = make_vec_env(cfg.env, cfg.benchmark, seed=0)
     trained = yaml.safe_load(dump_config(cfg))
     for bench in ("algae", "wqp"):
@@ -73,9 +74,9 @@ def test_a_policy_trained_under_another_coverage_model_is_refused(table9_shelf, 
     from distpatrol.launch import reproduce as module
     from distpatrol.pretrained import PretrainedError
 
-    monkeypatch.setitem(module.TABLES, "table9", replace(module.TABLES["table9"], coverage="euclidean"))
-    with pytest.raises(PretrainedError, match="pretrained:algae-myopic trained with env.coverage=graph, table9 patrols "
-                                              "with env.coverage=euclidean"):
+    monkeypatch.setitem(module.TABLES, "table9", replace(module.TABLES["table9"], coverage="graph"))
+    with pytest.raises(PretrainedError, match="pretrained:algae-myopic trained with env.coverage=euclidean, table9 "
+                                              "patrols with env.coverage=graph"):
         module.reproduce("table9", table9_shelf, tmp_path / "out")
     assert not (tmp_path / "out").exists()
 

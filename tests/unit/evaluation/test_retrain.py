@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import pytest
+import yaml
 
 from distpatrol import pretrained
 from distpatrol.errors import InputError
@@ -44,7 +45,8 @@ def test_table9_train_retrains_its_three_models_and_evaluates_them(tmp_path, mon
 
     monkeypatch.setattr(pretrained, "ROOT", tmp_path / "weights")
     lake, vae = tiny_vae
-    cfg = load_config(ExperimentConfig, "configs/smoke.yaml", ["env.benchmark=algae_bloom", f"env.map={lake}", "backend=local"])
+    cfg = load_config(ExperimentConfig, "configs/smoke.yaml", ["env.benchmark=algae_bloom", f"env.map={lake}", "backend=local",
+                                                               "env.coverage=euclidean"])
     config = tmp_path / "config.yaml"
     config.write_text(dump_config(cfg))
     env = make_vec_env(cfg.env, cfg.benchmark, seed=0)
@@ -57,7 +59,8 @@ def test_table9_train_retrains_its_three_models_and_evaluates_them(tmp_path, mon
         net = DuelingQNetwork(len(env.channels), env.height, env.width, "fast")
         (tmp_path / name).mkdir()
         file = save_network(net, tmp_path / name / POLICY_FILE, layout=cfg.env.observation)
-        ship(name, file, {"kind": "policy", "estimator": estimator, "command": train + extra})
+        ship(name, file, {"kind": "policy", "estimator": estimator, "command": train + extra,
+                          "config": yaml.safe_load(dump_config(cfg))})
     figures = reproduce("table9", cfg, tmp_path / "out", train=True)
     folder = tmp_path / "out" / "train"
     assert (folder / "vae-algae" / "v" / "vae.safetensors").is_file()
