@@ -113,7 +113,7 @@ def write_evaluation(
     `methods` maps each label to its spec and the estimator it patrolled with.
     """
     specs = {label: spec for label, (spec, _) in methods.items()}
-    from distpatrol.viz.evaluation import render_density, render_finals, render_mission
+    from distpatrol.viz.evaluation import SCORE_LABEL, render_density, render_finals, render_mission
 
     ev = cfg.evaluate
     mask = load_lake(cfg.env.map, cell_size_m=cfg.env.cell_size_m).mask
@@ -131,7 +131,7 @@ def write_evaluation(
         ),
         "final_scores": render_finals(
             out / "final_scores.png", {m: g.final["score"] for m, g in logs.items()},
-            ylabel="final $w \\times (\\omega_0 + \\omega_1)$", title=title,
+            ylabel=f"final {SCORE_LABEL}", title=title,
         ),
     }
     per_method = summarise(logs)

@@ -16,7 +16,7 @@ from distpatrol.importance.compare_run import benchmark_config, compare_models
 from distpatrol.launch.evaluate import paired_run, write_evaluation
 from distpatrol.launch.retrain import retrain
 from distpatrol.pretrained import PretrainedError, pretrained_info, shipped
-from distpatrol.viz.evaluation import render_by_size, render_curves
+from distpatrol.viz.evaluation import SCORE_LABEL, render_by_size, render_curves
 
 #: Episodes of `--quick`: one batch of lakes.
 QUICK_EPISODES = 16
@@ -116,7 +116,6 @@ FLEET_ROWS = ("DRL + VAE", "Greedy + VAE")
 CONVERGED = 0.05
 #: Fig. 13's claim: DRL + VAE converges this much sooner than DRL + Myopic (the paper's "30 % faster").
 PAPER_SOONER = -0.30
-SCORE_LABEL = "$w \\times (\\omega_0 + \\omega_1)$"
 
 
 def reproduce(

@@ -13,8 +13,10 @@ import numpy as np  # noqa: E402
 
 from distpatrol.viz.simulation import LAND  # noqa: E402
 
+#: Axis label of the patrolling score.
+SCORE_LABEL = "$w \\times (\\omega_0 + \\omega_1)$"
 #: Panels of the mission plot: metric key and axis label (paper Figs. 11-14).
-MISSION_PANELS = (("score", "$w \\times (\\omega_0 + \\omega_1)$"), ("r2", "$R^2$"))
+MISSION_PANELS = (("score", SCORE_LABEL), ("r2", "$R^2$"))
 #: Heat maps per row of the coverage figure.
 DENSITY_COLUMNS = 3
 
