@@ -465,6 +465,7 @@ def _cmd_bench_learner(args: argparse.Namespace) -> int:
     result = bench_learner(batch=args.batch, threads=args.threads, updates=args.updates, paper_updates=args.paper_updates, device=args.device)
     if not args.json:
         print(f"fast: {result['updates_per_s']} updates/s ({result['params']:,} params)")
+        print(f"fast on window planes (any lake): {result['window']['updates_per_s']} updates/s ({result['window']['params']:,} params)")
         if "paper" in result:
             print(f"paper: {result['paper']['updates_per_s']} updates/s ({result['paper']['params']:,} params)")
     print(json.dumps(result))

@@ -10,6 +10,7 @@ import torch
 
 from distpatrol.config.schema import LearnerConfig
 from distpatrol.env.moves import N_ACTIONS
+from distpatrol.env.observations import CHANNELS, plane_shape
 from distpatrol.learner.learner import Learner
 from distpatrol.types import Sample, SampleInfo, StepState
 
@@ -34,11 +35,15 @@ def synthetic_sample(batch: int, height: int, width: int, n_agents: int, trail: 
     )
 
 
-def measure(preset: str, *, batch: int, threads: int, updates: int, device: str = "cpu", height: int = 57, width: int = 60) -> dict:
-    """Time `updates` learner steps of `preset` after two warm-up steps."""
+def measure(
+    preset: str, *, batch: int, threads: int, updates: int, device: str = "cpu", height: int = 57, width: int = 60,
+    layout: str = "paper",
+) -> dict:
+    """Time `updates` learner steps of `preset` on `layout` planes after two warm-up steps."""
     cfg = dataclasses.replace(LearnerConfig(), batch_size=batch, threads=threads, device=device)
     nav = np.full((height, width), 255, dtype=np.uint8)
-    learner = Learner(config=cfg, preset=preset, input_shape=(5, height, width), navigation=nav, layout="paper")
+    planes = (len(CHANNELS[layout]), *plane_shape(layout, (height, width)))
+    learner = Learner(config=cfg, preset=preset, input_shape=planes, navigation=nav, layout=layout)
     rng = np.random.default_rng(0)
     samples = [synthetic_sample(batch, height, width, 4, 10, rng) for _ in range(4)]
     for s in samples[:2]:
@@ -55,6 +60,7 @@ def measure(preset: str, *, batch: int, threads: int, updates: int, device: str 
         "updates_per_s": round(updates / elapsed, 3),
         "batch": batch,
         "preset": preset,
+        "layout": layout,
         "threads": torch.get_num_threads(),
         "params": learner.online.n_params,
         "device": str(learner.device),
@@ -63,8 +69,10 @@ def measure(preset: str, *, batch: int, threads: int, updates: int, device: str 
 
 
 def bench_learner(*, batch: int = 64, threads: int = 2, updates: int = 200, paper_updates: int = 5, device: str = "cpu") -> dict:
-    """The fast preset, then the paper preset (few updates: about 1 update/s on 2 CPUs)."""
+    """The fast preset on the paper's planes and on the any-lake "window" planes, then the paper preset (few
+    updates: about 1 update/s on 2 CPUs)."""
     result = {"bench": "learner", **measure("fast", batch=batch, threads=threads, updates=updates, device=device)}
+    result["window"] = measure("fast", batch=batch, threads=threads, updates=updates, device=device, layout="window")
     if paper_updates > 0:
         result["paper"] = measure("paper", batch=batch, threads=threads, updates=paper_updates, device=device)
     return result

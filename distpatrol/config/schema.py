@@ -63,8 +63,8 @@ class EnvConfig:
     """paper: Eq. 8 with per-cell redundancy rho; reference: the authors' 100 * (sum dw / S) * (sum omega_hat / S + omega0)."""
     reward_scale: float = param(1.0, gt=0.0)
     """Factor applied to every reward."""
-    observation: str = param("paper", choices=("paper", "reference"))
-    """paper: 5 channels (navigation, importance, idleness, own position, others); reference: the authors' 4 (trail, others, idleness, importance)."""
+    observation: str = param("paper", choices=("paper", "reference", "window"))
+    """paper: 5 channels (navigation, importance, idleness, own position, others); reference: the authors' 4 (trail, others, idleness, importance); window: 9 planes of 48 x 48 on any lake (the 48 x 48 cells around the agent, and the whole lake resampled)."""
     trail_length: int = param(10, ge=1, le=64)
     """Waypoints in the fading own-trail channel of the reference observation."""
     d_safe: float = param(2.0, ge=0.0)

@@ -58,7 +58,7 @@ class LakePatrolEnv(ParallelEnv):
     @functools.lru_cache(maxsize=None)
     def observation_space(self, agent: str) -> spaces.Dict:
         """Observation planes and action mask."""
-        shape = (len(self.vec.channels), self.vec.height, self.vec.width)
+        shape = self.vec.observation_shape
         return spaces.Dict(
             {
                 "observation": spaces.Box(0, 255, shape, dtype=np.uint8),

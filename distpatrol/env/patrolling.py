@@ -14,7 +14,7 @@ from distpatrol.env.fleet import check_fixed_starts, lattice_cells, random_start
 from distpatrol.env.frames import lake_frame
 from distpatrol.env.metrics import step_metrics
 from distpatrol.env.moves import build_move_table
-from distpatrol.env.observations import CHANNELS, build_observations, quantise
+from distpatrol.env.observations import CHANNELS, build_observations, plane_shape, quantise
 from distpatrol.types import StepState
 from distpatrol.env.rewards import paper_reward, reference_reward
 from distpatrol.maps import Lake
@@ -63,6 +63,8 @@ class VecPatrolEnv:
         self._tau_map = (self.mask * cfg.tau).astype(np.float32)
         self.neighbourhood = build_neighbourhood(self.mask, cfg.kappa, cfg.coverage)
         self.channels = CHANNELS[cfg.observation]
+        self.observation_shape = (len(self.channels), *plane_shape(cfg.observation, self.mask.shape))
+        """(C, H, W) of one agent's observation planes."""
         self.max_steps = int(np.ceil(cfg.max_distance / cfg.movement_length)) * 2
         self.separation = max(cfg.start_separation, cfg.d_safe)
         self.fixed_starts = np.asarray(cfg.start_positions, dtype=np.int16).reshape(-1, 2)
@@ -85,7 +87,7 @@ class VecPatrolEnv:
         self.redundancy = np.zeros((b, h, w), dtype=np.int64)
         """rho(v) of the last step: how many agents monitored each cell."""
         self._noise = [np.random.default_rng() for _ in range(b)]
-        self.observations = np.zeros((b, n, len(self.channels), h, w), dtype=np.uint8)
+        self.observations = np.zeros((b, n, *self.observation_shape), dtype=np.uint8)
         """The latest observations, as returned by reset() or step()."""
 
     # ------------------------------------------------------------------ episodes

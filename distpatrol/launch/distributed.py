@@ -34,7 +34,7 @@ class WeightsFollower:
     def __init__(self, cfg: ExperimentConfig, transport):
         facts = env_facts(cfg)
         self.codec = make_codec(cfg, facts)
-        self.net = DuelingQNetwork(facts.channels, facts.height, facts.width, preset=cfg.agent.network).eval()
+        self.net = DuelingQNetwork(*facts.planes, preset=cfg.agent.network).eval()
         self.version = 0
         self._newest = None
         transport.subscribe(make_keys(cfg).params("qnet"), self._on_params)

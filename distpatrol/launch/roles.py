@@ -36,7 +36,8 @@ WORKER_SEED_STRIDE = 1_000_003
 class EnvFacts:
     """What the learner and the codec need to know of the environment: shapes and the navigation plane."""
 
-    channels: int
+    planes: tuple[int, int, int]
+    """(C, H, W) of an agent's observation planes (the network's input)."""
     height: int
     width: int
     n_agents: int
@@ -47,7 +48,7 @@ class EnvFacts:
 def env_facts(cfg: ExperimentConfig) -> EnvFacts:
     """Shapes of the configured environment (built with a single lake)."""
     env = make_vec_env(dataclasses.replace(cfg.env, batch=1), cfg.benchmark, seed=cfg.run.seed)
-    return EnvFacts(len(env.channels), env.height, env.width, env.n_agents, cfg.env.trail_length, env.navigation)
+    return EnvFacts(env.observation_shape, env.height, env.width, env.n_agents, cfg.env.trail_length, env.navigation)
 
 
 def make_codec(cfg: ExperimentConfig, facts: EnvFacts) -> Codec:
@@ -76,7 +77,7 @@ def make_env_actor(cfg: ExperimentConfig, worker_id: int, transport, facts: EnvF
     seed = worker_seed(cfg, worker_id)
     env = make_vec_env(cfg.env, cfg.benchmark, seed=seed)
     torch.manual_seed(cfg.run.seed)
-    net = DuelingQNetwork(facts.channels, facts.height, facts.width, preset=cfg.agent.network).eval()
+    net = DuelingQNetwork(*facts.planes, preset=cfg.agent.network).eval()
     policy = QPolicy(net, env.batch, device=torch.device("cpu"), seed=seed)
     worker = EnvWorker(
         worker_id=worker_id, env=env, policy=policy, agent=cfg.agent, total_episodes=cfg.train.episodes,
@@ -106,7 +107,7 @@ def make_learner_actor(cfg: ExperimentConfig, transport, *, prefetch: int, facts
     """The learner behind the transport (prefetch 0: one synchronous request per update), training the VAE too with vae.online."""
     facts = facts or env_facts(cfg)
     learner = Learner(
-        config=cfg.learner, preset=cfg.agent.network, input_shape=(facts.channels, facts.height, facts.width),
+        config=cfg.learner, preset=cfg.agent.network, input_shape=facts.planes,
         navigation=facts.navigation, layout=cfg.env.observation, seed=cfg.run.seed,
     )
     return LearnerActor(

@@ -30,7 +30,7 @@ def _ship_policy(env, shelf, name="lake-myopic", **info):
     from distpatrol.agents.dqn.networks import DuelingQNetwork
     from distpatrol.agents.dqn.weights import POLICY_FILE, save_network
 
-    net = DuelingQNetwork(len(env.channels), env.height, env.width, "fast")
+    net = DuelingQNetwork(*env.observation_shape, "fast")
     file = save_network(net, shelf.parent / POLICY_FILE, layout=env.cfg.observation)
     return ship(name, file, {"kind": "policy", "estimator": "myopic", "config": {"env": {"coverage": "graph"}}, **info})
 
@@ -122,7 +122,7 @@ def test_models_ship_records_how_a_policy_was_made(shelf, open_lake, tmp_path):
     env = make_env(open_lake, batch=1, n_agents=2)
     checkpoint = tmp_path / "run" / "checkpoints" / "final"
     checkpoint.mkdir(parents=True)
-    save_network(DuelingQNetwork(len(env.channels), env.height, env.width, "fast"), checkpoint / POLICY_FILE, layout="paper")
+    save_network(DuelingQNetwork(*env.observation_shape, "fast"), checkpoint / POLICY_FILE, layout="paper")
     config = tmp_path / "run" / "config.yaml"
     config.write_text("env:\n  benchmark: algae_bloom\n  n_agents: 2\n")
     summary = tmp_path / "summary.json"

@@ -35,7 +35,7 @@ class QPolicy:
         """Greedy policy from a checkpoint folder, a run folder (its latest checkpoint) or a policy file."""
         dev = resolve_device(device)
         net, meta = load_network(find_policy_file(resolve_weights(path, "policy")), dev)
-        expected = (len(env.channels), env.height, env.width)
+        expected = env.observation_shape
         if tuple(net.input_shape) != expected or meta.get("layout", env.cfg.observation) != env.cfg.observation:
             raise InputError(
                 f"{path}: the network takes {meta.get('layout')} planes {tuple(net.input_shape)}, "

@@ -83,7 +83,7 @@ def test_q_policy_is_safe_over_episodes(p):
     if env is None:
         return
     torch.manual_seed(p["seed"] % 1000)
-    net = DuelingQNetwork(len(env.channels), env.height, env.width, "fast")
+    net = DuelingQNetwork(*env.observation_shape, "fast")
     _run(env, QPolicy(net, env.batch, device=torch.device("cpu")))
 
 

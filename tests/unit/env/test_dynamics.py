@@ -226,7 +226,7 @@ def test_observations_rebuilt_from_state_match(open_lake):
 def test_agent_observations_match_the_full_render(open_lake):
     from distpatrol.env.observations import build_agent_observations
 
-    for layout in ("paper", "reference"):
+    for layout in ("paper", "reference", "window"):
         env = make_env(open_lake, batch=3, n_agents=4, observation=layout)
         env.reset()
         full = env.step(env.consensus(np.random.default_rng(2).random((3, 4, 8))).actions).observations

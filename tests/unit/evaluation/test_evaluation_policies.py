@@ -62,7 +62,7 @@ def save_checkpoint(env, folder: Path) -> Path:
     from distpatrol.agents.dqn.weights import POLICY_FILE, save_network
 
     folder.mkdir(parents=True, exist_ok=True)
-    net = DuelingQNetwork(len(env.channels), env.height, env.width, "fast")
+    net = DuelingQNetwork(*env.observation_shape, "fast")
     return save_network(net, folder / POLICY_FILE, layout=env.cfg.observation)
 
 

@@ -28,7 +28,7 @@ def table9_shelf(tmp_path, monkeypatch, tiny_vae):
     trained = yaml.safe_load(dump_config(cfg))
     for bench in ("algae", "wqp"):
         for name, estimator, weights in ((f"{bench}-myopic", "myopic", ""), (f"{bench}-vae", "vae_unet", f"pretrained:vae-{bench}")):
-            net = DuelingQNetwork(len(env.channels), env.height, env.width, "fast")
+            net = DuelingQNetwork(*env.observation_shape, "fast")
             (tmp_path / name).mkdir()
             file = save_network(net, tmp_path / name / POLICY_FILE, layout=cfg.env.observation)
             ship(name, file, {"kind": "policy", "estimator": estimator, "estimator_weights": weights, "config": trained})

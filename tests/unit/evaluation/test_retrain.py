@@ -56,7 +56,7 @@ def test_table9_train_retrains_its_three_models_and_evaluates_them(tmp_path, mon
     train = f"distpatrol train --config {config} -o runs/p train.episodes=2"
     for name, estimator, extra in (("algae-myopic", "myopic", ""), ("algae-vae", "vae_unet", " env.estimator=vae_unet "
                                    "env.estimator_weights=pretrained:vae-algae")):
-        net = DuelingQNetwork(len(env.channels), env.height, env.width, "fast")
+        net = DuelingQNetwork(*env.observation_shape, "fast")
         (tmp_path / name).mkdir()
         file = save_network(net, tmp_path / name / POLICY_FILE, layout=cfg.env.observation)
         ship(name, file, {"kind": "policy", "estimator": estimator, "command": train + extra,
