@@ -95,7 +95,9 @@ def _render_window(state: StepState, navigation: np.ndarray, lake: np.ndarray, a
     own = state.positions[lake, agent].astype(np.int64)
     maps = np.stack([np.broadcast_to(navigation, state.estimate.shape), state.estimate, state.idleness], axis=1)
     out = np.zeros((len(lake), len(CHANNELS["window"]), size, size), dtype=np.uint8)
-    padded = np.pad(maps, ((0, 0), (0, 0), (half, size - half), (half, size - half)))
+    height, width = navigation.shape
+    padded = np.zeros((*maps.shape[:2], height + size, width + size), dtype=np.uint8)  # land around the map
+    padded[..., half: half + height, half: half + width] = maps
     windows = np.lib.stride_tricks.sliding_window_view(padded, (size, size), axis=(2, 3))
     out[:, :3] = windows[lake, :, own[:, 0], own[:, 1]]  # a window's corner in padded cells is its centre on the map
     viewer, other = np.nonzero(state.active[lake] & (np.arange(state.active.shape[1]) != agent[:, None]))
@@ -104,7 +106,6 @@ def _render_window(state: StepState, navigation: np.ndarray, lake: np.ndarray, a
     out[viewer[near], 3, offset[near, 0], offset[near, 1]] = 255
     out[:, 4] = _resample(navigation, size)
     out[:, 5:7] = _resample(maps[:, 1:], size)[lake]
-    height, width = navigation.shape
     rows, cols = _bins(own, height, width, size).T
     out[np.arange(len(lake)), 7, rows, cols] = 255
     rows, cols = _bins(state.positions[lake[viewer], other], height, width, size).T
