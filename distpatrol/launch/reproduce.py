@@ -27,6 +27,11 @@ ROWS = {
     "Greedy + VAE": ("greedy", "vae_unet"),
     "Greedy + Myopic": ("greedy", "myopic"),
 }
+#: The planners of the paper's Fig. 11 and our other baselines, in Tables 8-9 beside the ablation (no values in the
+#: paper's tables); each with the VAE-UNet, as the paper compares them ("all algorithms will use the VAE-UNet").
+BASELINES = {"VRP + VAE": ("vrp", "vae_unet"), "NRPP + VAE": ("nrpp", "vae_unet"), "Lawnmower + VAE": ("lawnmower", "vae_unet")}
+#: Every row a table can hold: (policy, estimator).
+METHODS = {**ROWS, **BASELINES}
 
 
 @dataclass(frozen=True)
@@ -149,15 +154,15 @@ def reproduce(
 
 
 def _reproduce_table(table: AblationTable, cfg: ExperimentConfig, out: Path, *, log: TextIO | None) -> dict:
-    """Table 8 or 9: the four rows, the evaluation's files and the two margins."""
-    runs, logs = _ablation(table, cfg, ROWS, log)
+    """Table 8 or 9: the four rows and the baselines, the evaluation's files and the two margins."""
+    runs, logs = _ablation(table, cfg, METHODS, log)
     out.mkdir(parents=True, exist_ok=True)
     for est, run in runs.items():
         (out / f"config_{est}.yaml").write_text(dump_config(run.cfg))
     base = next(iter(runs.values())).cfg
-    summary = write_evaluation(base, {row: (_spec(table, row), ROWS[row][1]) for row in ROWS}, logs, out)
+    summary = write_evaluation(base, {row: (_spec(table, row), METHODS[row][1]) for row in METHODS}, logs, out)
     figures = {"table": table.name, "episodes": base.evaluate.episodes,
-               "scores": {row: summary["methods"][row]["score"]["mean"] for row in ROWS}}
+               "scores": {row: summary["methods"][row]["score"]["mean"] for row in METHODS}}
     for key, a, b in MARGINS:
         figures[key], figures[f"{key}_p"] = _margin(logs[a].final["score"], logs[b].final["score"])
     (out / f"{table.name}.md").write_text(_markdown(table, summary, figures))
@@ -214,7 +219,7 @@ def _reproduce_fleet(table: AblationTable, cfg: ExperimentConfig, out: Path, *, 
 
 def _needed(table: AblationTable, rows) -> list[str]:
     """The shipped models `rows` of `table` patrol with: the DRL policies, then the VAE-UNet."""
-    drl = [spec for est, spec in table.policies.items() if ("drl", est) in (ROWS[row] for row in rows)]
+    drl = [spec for est, spec in table.policies.items() if ("drl", est) in (METHODS[row] for row in rows)]
     return [*drl, table.vae]
 
 
@@ -242,7 +247,7 @@ def _retrained(table: AblationTable, rows, folder: Path, log: TextIO | None) -> 
 
 def _spec(table: AblationTable, row: str) -> str:
     """The method spec of `row`: the shipped DRL policy of its estimator, or the planner's name."""
-    policy, estimator = ROWS[row]
+    policy, estimator = METHODS[row]
     return table.policies[estimator] if policy == "drl" else policy
 
 
@@ -253,7 +258,7 @@ def _ablation(table: AblationTable, cfg: ExperimentConfig, rows, log: TextIO | N
                 "vae_unet": ["env.estimator=vae_unet", f"env.estimator_weights={table.vae}"]}
     runs, logs = {}, {}
     for estimator, overrides in settings.items():
-        mine = [row for row in rows if ROWS[row][1] == estimator]
+        mine = [row for row in rows if METHODS[row][1] == estimator]
         if not mine:
             continue
         runs[estimator] = run = paired_run(with_overrides(base, overrides), [_spec(table, row) for row in mine])
@@ -318,11 +323,12 @@ def _markdown(table: AblationTable, summary: dict, figures: dict) -> str:
         "| Method | w×(ω0+ω1), ours | paper | R², ours | paper | spec |",
         "|---|---|---|---|---|---|",
     ]
-    for row, (score, score_ci, r2, r2_ci) in table.paper.items():
-        ours = summary["methods"][row]
+    for row in METHODS:
+        ours, paper = summary["methods"][row], table.paper.get(row)
+        score, r2 = (f"{paper[0]:.3f} ± {paper[1]:.4f}", f"{paper[2]:.3f} ± {paper[3]:.4f}") if paper else ("–", "–")
         lines.append(
-            f"| {row} | {ours['score']['mean']:.3f} ± {ours['score']['ci95']:.4f} | {score:.3f} ± {score_ci:.4f} "
-            f"| {ours['r2']['mean']:.3f} ± {ours['r2']['ci95']:.4f} | {r2:.3f} ± {r2_ci:.4f} | `{summary['specs'][row]}` |"
+            f"| {row} | {ours['score']['mean']:.3f} ± {ours['score']['ci95']:.4f} | {score} "
+            f"| {ours['r2']['mean']:.3f} ± {ours['r2']['ci95']:.4f} | {r2} | `{summary['specs'][row]}` |"
         )
     lines += ["", "| Claim | ours | p (Wilcoxon, paired) | paper |", "|---|---|---|---|"]
     for key, a, b in MARGINS:

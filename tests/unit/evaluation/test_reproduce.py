@@ -1,4 +1,4 @@
-"""`distpatrol reproduce`: a table's four rows from shipped models, ours beside the paper's, margins and p-values."""
+"""`distpatrol reproduce`: a table's four rows from shipped models and the baselines, ours beside the paper's, margins and p-values."""
 
 from __future__ import annotations
 
@@ -36,11 +36,11 @@ def table9_shelf(tmp_path, monkeypatch, tiny_vae):
     return cfg
 
 
-def test_table9_writes_its_four_rows_beside_the_papers(table9_shelf, tmp_path, one_torch_thread):
-    from distpatrol.launch.reproduce import ROWS, reproduce
+def test_table9_writes_its_four_rows_beside_the_papers_and_the_baselines(table9_shelf, tmp_path, one_torch_thread):
+    from distpatrol.launch.reproduce import BASELINES, METHODS, reproduce
 
     figures = reproduce("table9", table9_shelf, tmp_path / "out", quick=False)
-    assert figures["table"] == "table9" and figures["episodes"] == 2 and list(figures["scores"]) == list(ROWS)
+    assert figures["table"] == "table9" and figures["episodes"] == 2 and list(figures["scores"]) == list(METHODS)
     assert all(0.0 < s < 2.0 for s in figures["scores"].values())
     vae, greedy_vae, myopic = (figures["scores"][r] for r in ("DRL + VAE", "Greedy + VAE", "DRL + Myopic"))
     assert figures["drl_vae_vs_greedy_vae"] == pytest.approx(vae / greedy_vae - 1.0)
@@ -48,8 +48,10 @@ def test_table9_writes_its_four_rows_beside_the_papers(table9_shelf, tmp_path, o
     assert 0.0 <= figures["drl_vae_vs_greedy_vae_p"] <= 1.0
     text = (tmp_path / "out" / "table9.md").read_text()
     assert "| DRL + VAE |" in text and "0.401 ± 0.0030" in text and "-6.5%" in text and "-5.4%" in text
+    assert all(f"| {row} |" in text for row in BASELINES) and "| – |" in text  # no values in the paper's table
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
-    assert summary["estimators"] == {r: est for r, (_, est) in ROWS.items()}
+    assert summary["estimators"] == {r: est for r, (_, est) in METHODS.items()}
+    assert summary["specs"]["VRP + VAE"] == "vrp" and summary["specs"]["Lawnmower + VAE"] == "lawnmower"
     assert summary["specs"]["DRL + VAE"] == "pretrained:algae-vae" and summary["specs"]["Greedy + VAE"] == "greedy"
     r2 = {row: summary["methods"][row]["r2"]["mean"] for row in ("Greedy + VAE", "Greedy + Myopic")}
     assert r2["Greedy + VAE"] != r2["Greedy + Myopic"]  # the same planner on two importance maps
