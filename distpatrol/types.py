@@ -77,6 +77,22 @@ class SampleInfo:
     """(S,) int64 generation stamp of the slot when sampled; a later write bumps it."""
     weight: np.ndarray
     """(S,) float32 importance-sampling weight, normalised by the largest possible weight."""
+    q: np.ndarray
+    """(S,) float64 sampling mass of each transition when drawn ((p + eps)^alpha; 1 with uniform sampling)."""
+
+
+@dataclass(frozen=True)
+class ReplayStatus:
+    """What a learner splits a batch across replay shards by: one shard's priority mass, smallest mass and size."""
+
+    mass: float
+    """Total sampling mass of the live transitions (their count with uniform sampling)."""
+    min_q: float
+    """Smallest sampling mass of a live transition (+inf when there is none)."""
+    size: int
+    """Live transitions held."""
+    ready: bool
+    """Whether the shard would serve a batch of the asked size now (min_size and the rate limiter)."""
 
 
 @dataclass(frozen=True, eq=False)

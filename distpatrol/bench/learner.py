@@ -26,7 +26,7 @@ def synthetic_sample(batch: int, height: int, width: int, n_agents: int, trail: 
             trail=np.full((batch, n_agents, trail, 2), -1, dtype=np.int16),
         )
 
-    info = SampleInfo(np.arange(batch), np.zeros(batch, np.int64), np.ones(batch, np.float32))
+    info = SampleInfo(np.arange(batch), np.zeros(batch, np.int64), np.ones(batch, np.float32), np.ones(batch))
     return Sample(
         info=info, state=state(), next_state=state(), agent=rng.integers(0, n_agents, batch),
         action=rng.integers(0, N_ACTIONS, batch), reward=rng.random(batch, dtype=np.float32),

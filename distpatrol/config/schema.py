@@ -149,6 +149,9 @@ class ReplayConfig:
     the ones made until it samples again are left out of it; null = the workers wait for the learner."""
     n_step: int = param(1, ge=1, le=32)
     """Transitions carry the discounted n-step return (1 = the paper)."""
+    shards: int = param(1, ge=1)
+    """Replay services (shards): worker w writes to shard w % shards, the learner samples them as one buffer by their
+    priority mass and sends each priority back to the shard holding the item; capacity and min_size are per shard."""
 
 
 @dataclass(frozen=True)
@@ -452,3 +455,5 @@ class ExperimentConfig:
             raise Invalid("vae.online", f"online VAE training needs env.estimator vae_unet, got {self.env.estimator}")
         if self.benchmark.algae_model == "reference" and self.env.benchmark == "algae_bloom" and self.env.dynamic:
             raise Invalid("benchmark.algae_model", "reference is the authors' static algae bloom; env.dynamic needs algae_model paper")
+        if self.replay.shards > self.train.workers:
+            raise Invalid("replay.shards", f"{self.replay.shards} shards for {self.train.workers} workers: a shard would get none")

@@ -116,7 +116,7 @@ class _Driver:
                 print(f"[train] {info['role']} on node {info['node']} listens on {', '.join(info['endpoints'])}", file=self.log)
         if resume is not None:
             counters = roles.learner.call(HostedLearner.restore, str(resume))
-            resume_replay(lambda folder: roles.replay.call(HostedReplay.restore, folder, timeout=600), resume, self.log)
+            resume_replay(cfg, lambda shard, folder: roles.replay.call(HostedReplay.restore, folder, timeout=600), resume, self.log)
             self.record = open_log(self.out, counters["episodes"])
             for worker, saved in zip(roles.workers, counters["workers"], strict=False):
                 if saved is not None:  # None: the worker was down at every checkpoint
@@ -173,7 +173,8 @@ class _Driver:
         """The periodic replay snapshot (train.replay_snapshot_every_s), then the checkpoint, each when due."""
         t = self.cfg.train
         if t.replay_snapshot_every_s and time.monotonic() - self.last_snapshot >= t.replay_snapshot_every_s:
-            self.snapshot = self._replay_snapshot(str(self.out / "replay" / PERIODIC_SNAPSHOT), t.replay_snapshots) or self.snapshot
+            periodic = str(self.out / "replay" / PERIODIC_SNAPSHOT)
+            self.snapshot = self._replay_snapshot(0, periodic, t.replay_snapshots) or self.snapshot
             self.last_snapshot = time.monotonic()
         self.schedule.checkpoint(self._save, self._replay_snapshot)
 
@@ -234,7 +235,7 @@ class _Driver:
         """Checkpoint the learner into `folder` (None: it is being restarted)."""
         return self.roles.learner.try_call(HostedLearner.save, folder, self._counters())
 
-    def _replay_snapshot(self, folder: str, keep: int) -> dict | None:
+    def _replay_snapshot(self, shard: int, folder: str, keep: int) -> dict | None:
         """Snapshot the replay buffer into `folder` (None: the replay service is down)."""
         return self.roles.replay.try_call(HostedReplay.snapshot, folder, keep, timeout=600)
 

@@ -79,7 +79,7 @@ class Schedule:
     checkpoint once past each multiple of train.checkpoint_every, saved as
     checkpoints/episode_NNNNNN with its replay snapshot. `finish` saves checkpoints/final the same
     way, `write_log` writes train_log.json. `save(folder)` saves the learner (None: it is down)
-    and `snapshot(folder, keep)` the replay buffer.
+    and `snapshot(shard, folder, keep)` a replay shard's buffer.
     """
 
     def __init__(self, cfg: ExperimentConfig, out: Path, record: TrainLog, evaluate=None):
@@ -139,7 +139,7 @@ def train_local(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, e
     """
     facts = env_facts(cfg)
     transport = open_transport(cfg)
-    service = make_replay_service(cfg, transport, facts=facts)
+    services = [make_replay_service(cfg, transport, facts=facts, shard=k) for k in range(cfg.replay.shards)]
     learner = make_learner_actor(cfg, transport, prefetch=0, facts=facts)
     actors = [make_env_actor(cfg, w, transport, facts=facts) for w in range(cfg.train.workers)]
     env_steps, credit, exact = 0, 0.0, False
@@ -147,7 +147,7 @@ def train_local(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, e
         record = open_log(out)
     else:
         counters = learner.restore(str(resume))
-        resume_replay(service.restore, resume, log)
+        resume_replay(cfg, lambda shard, folder: services[shard].restore(folder), resume, log)
         record = open_log(out, counters["episodes"])
         env_steps, credit = counters["env_steps"], counters.get("credit", 0.0)
         exact = _restore_workers(actors, counters["workers"], load_checkpoint_arrays(resume))
@@ -162,13 +162,16 @@ def train_local(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, e
             actor.start()
     learner.set_episodes(len(record.episodes))
     driver = _DriverStats(record)
-    roles = {"replay": [service], "learner": [learner], "worker": actors, "driver": [driver]}
+    roles = {"replay": services, "learner": [learner], "worker": actors, "driver": [driver]}
     metrics = serve_metrics(cfg, out, roles) if cfg.metrics.enabled else []
     progress = Progress("train", t.episodes, log=log)
     schedule = Schedule(cfg, out, record, evaluate)
 
     def save(folder: str) -> str:
         return learner.save(folder, *_counters(record, env_steps, credit, actors))
+
+    def snapshot(shard: int, folder: str, keep: int) -> dict:
+        return services[shard].snapshot(folder, keep)
 
     started = time.perf_counter()
     steps_before = env_steps
@@ -196,14 +199,14 @@ def train_local(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, e
                     if learner.loss_window and (updates % 100 == 0 or finished):
                         record.add("updates", {"updates": updates, "episode": done, "loss": learner.take_loss()})
                     schedule.evaluate(updates, lambda: learner.learner.online)
-                schedule.checkpoint(save, service.snapshot)  # after every worker's step, where a resumed run carries on exactly
+                schedule.checkpoint(save, snapshot)  # after every worker's step, where a resumed run carries on exactly
                 elapsed = time.perf_counter() - started
                 figures = {
                     "env_steps_per_s": (env_steps - steps_before) * cfg.env.batch / elapsed,
                     "updates_per_s": learner.learner.updates / elapsed,
                     "epsilon": float(np.mean([a.worker.lake_epsilon.mean() for a in actors])),
                     "loss": record.updates[-1]["loss"] if record.updates else float("nan"),
-                    "replay_size": len(service.buffer),
+                    "replay_size": sum(len(service.buffer) for service in services),
                 }
                 if record.live.progress_due():
                     vae_loss = learner.stats().get("vae_loss", float("nan"))
@@ -220,8 +223,8 @@ def train_local(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, e
             record.live.close()
             for server in metrics:
                 server.close()
-            schedule.finish(save, service.snapshot)
-            schedule.write_log(replay=service.stats())
+            schedule.finish(save, snapshot)
+            schedule.write_log(replay=services[0].stats() if len(services) == 1 else [s.stats() for s in services])
             transport.close()
     return record
 

@@ -24,6 +24,7 @@ from distpatrol.models.vae_step import VAEUpdate
 from distpatrol.replay.buffer import ReplayBuffer
 from distpatrol.replay.rate_limiter import check_rate_limits
 from distpatrol.replay.service import ReplayService
+from distpatrol.replay.shards import shard_of
 from distpatrol.transport.codec import Codec, Limits
 from distpatrol.transport.endpoints import TlsFiles
 from distpatrol.transport.keys import Keys
@@ -84,20 +85,25 @@ def make_env_actor(cfg: ExperimentConfig, worker_id: int, transport, facts: EnvF
     )
     credits = cfg.replay.samples_per_insert is not None
     every = cfg.vae.examples_every if cfg.vae.online else None
-    return EnvActor(worker, make_codec(cfg, facts), make_keys(cfg), transport, credits=credits, vae_examples_every=every)
+    keys = make_keys(cfg).replay_shards(cfg.replay.shards)[shard_of(worker_id, cfg.replay.shards)]
+    return EnvActor(worker, make_codec(cfg, facts), keys, transport, credits=credits, vae_examples_every=every)
 
 
-def make_replay_service(cfg: ExperimentConfig, transport, *, facts: EnvFacts | None = None) -> ReplayService:
-    """The replay buffer behind the transport, attached (subscribed, serving, and publishing credits once run)."""
+def make_replay_service(cfg: ExperimentConfig, transport, *, facts: EnvFacts | None = None, shard: int = 0) -> ReplayService:
+    """Replay shard `shard` (the replay service, with one): its buffer behind the transport, attached (subscribed,
+    serving, and publishing credits once run)."""
     facts = facts or env_facts(cfg)
-    check_rate_limits(
-        cfg.replay, batch_size=cfg.learner.batch_size, inserts_per_step=cfg.env.batch * facts.n_agents * cfg.train.workers
-    )
+    shards = cfg.replay.shards
+    workers = sum(shard_of(w, shards) == shard for w in range(cfg.train.workers))
+    check_rate_limits(cfg.replay, batch_size=cfg.learner.batch_size, inserts_per_step=cfg.env.batch * facts.n_agents * workers)
     buffer = ReplayBuffer(
         cfg.replay, n_agents=facts.n_agents, height=facts.height, width=facts.width,
-        trail_length=facts.trail_length, gamma=cfg.learner.gamma, seed=cfg.run.seed,
+        trail_length=facts.trail_length, gamma=cfg.learner.gamma, seed=cfg.run.seed + shard,
     )
-    service = ReplayService(buffer, make_codec(cfg, facts), make_keys(cfg), n_workers=cfg.train.workers)
+    service = ReplayService(
+        buffer, make_codec(cfg, facts), make_keys(cfg).replay_shards(shards)[shard], n_workers=cfg.train.workers,
+        shard=shard, shards=shards,
+    )
     service.attach(transport)
     return service
 
@@ -113,6 +119,7 @@ def make_learner_actor(cfg: ExperimentConfig, transport, *, prefetch: int, facts
         learner, make_codec(cfg, facts), make_keys(cfg), transport, replay=cfg.replay,
         total_episodes=cfg.train.episodes, weights_every=cfg.train.weights_every, prefetch=prefetch,
         timeout_s=cfg.transport.sample_timeout_s, vae=make_online_vae(cfg, facts, learner.device) if cfg.vae.online else None,
+        seed=cfg.run.seed,
     )
 
 
@@ -154,34 +161,43 @@ def open_transport(cfg: ExperimentConfig, *, listen: list[str] = (), connect: li
     )
 
 
-#: The replay snapshot the driver refreshes every train.replay_snapshot_every_s, under <run>/replay/.
+#: The replay snapshot the driver refreshes every train.replay_snapshot_every_s, under <run>/replay/ (of each shard).
 PERIODIC_SNAPSHOT = "periodic"
 
 
-def newest_replay_snapshots(run_dir: Path) -> list[Path]:
-    """The run's replay snapshot folders, newest first (the ones being written excluded)."""
+def replay_dir(run_dir: Path, shard: int = 0, shards: int = 1) -> Path:
+    """Where replay shard `shard` keeps its snapshots: <run>/replay, or <run>/replay/shard_<shard> with replay.shards >= 2."""
     folder = Path(run_dir) / "replay"
+    return folder if shards == 1 else folder / f"shard_{shard}"
+
+
+def newest_replay_snapshots(run_dir: Path, shard: int = 0, shards: int = 1) -> list[Path]:
+    """Replay shard `shard`'s snapshot folders of the run, newest first (the ones being written excluded)."""
+    folder = replay_dir(run_dir, shard, shards)
     found = [p for p in folder.iterdir() if p.is_dir() and not p.name.startswith(".")] if folder.is_dir() else []
     return sorted(found, key=lambda p: p.stat().st_mtime, reverse=True)
 
 
-def replay_snapshot_dir(checkpoint: Path) -> Path:
-    """Where the replay snapshot taken with a checkpoint lives: <run>/replay/<checkpoint name>."""
+def replay_snapshot_dir(checkpoint: Path, shard: int = 0, shards: int = 1) -> Path:
+    """Where replay shard `shard`'s snapshot taken with a checkpoint lives: <replay_dir>/<checkpoint name>."""
     checkpoint = Path(checkpoint)
-    return checkpoint.parent.parent / "replay" / checkpoint.name
+    return replay_dir(checkpoint.parent.parent, shard, shards) / checkpoint.name
 
 
 def snapshot_replay(cfg: ExperimentConfig, snapshot, checkpoint: Path) -> None:
-    """Have the replay service (`snapshot(folder, keep)`, a call) write its snapshot for `checkpoint`, if the config keeps any."""
+    """Have each replay shard (`snapshot(shard, folder, keep)`, a call) write its snapshot for `checkpoint`, if the
+    config keeps any."""
     if cfg.train.replay_snapshots:
-        snapshot(str(replay_snapshot_dir(checkpoint)), cfg.train.replay_snapshots)
+        for shard in range(cfg.replay.shards):
+            snapshot(shard, str(replay_snapshot_dir(checkpoint, shard, cfg.replay.shards)), cfg.train.replay_snapshots)
 
 
-def resume_replay(restore, checkpoint: Path, log) -> None:
-    """Refill the replay service (`restore(folder)`, a call) from the snapshot of `checkpoint`, or say it starts empty."""
-    folder = replay_snapshot_dir(checkpoint)
-    if not folder.is_dir():
-        print(f"[train] no replay snapshot at {folder}: the replay buffer starts empty", file=log)
-        return
-    stats = restore(str(folder))
-    print(f"[train] replay restored from {folder}: {stats['size']} transitions", file=log)
+def resume_replay(cfg: ExperimentConfig, restore, checkpoint: Path, log) -> None:
+    """Refill each replay shard (`restore(shard, folder)`, a call) from its snapshot of `checkpoint`, or say it starts empty."""
+    for shard in range(cfg.replay.shards):
+        folder = replay_snapshot_dir(checkpoint, shard, cfg.replay.shards)
+        if not folder.is_dir():
+            print(f"[train] no replay snapshot at {folder}: the replay buffer starts empty", file=log)
+            continue
+        stats = restore(shard, str(folder))
+        print(f"[train] replay restored from {folder}: {stats['size']} transitions", file=log)

@@ -19,7 +19,12 @@ from distpatrol.learner.online_vae import OnlineVAE
 from distpatrol.metrics.histogram import Histogram
 from distpatrol.transport.codec import Codec, DecodeError, DropCounts
 from distpatrol.transport.keys import Keys
+from distpatrol.replay.shards import draw
 from distpatrol.types import Sample
+
+
+#: The counters key of a sharded learner's batch-splitting RNG state in its checkpoints.
+_SHARD_RNG = "shard_rng"
 
 
 class LearnerActor:
@@ -31,6 +36,12 @@ class LearnerActor:
     priorities are published; every `weights_every` updates, the weights too. With `vae` (vae.online)
     it also trains the workers' VAE-UNet estimator between Q updates (`OnlineVAE`); a restored one
     re-broadcasts its weights with the next Q-network weights.
+
+    With replay.shards K >= 2 it asks every shard for its status, splits the batch by their
+    priority masses, asks each shard for its share and merges the shares with the IS weights of one
+    buffer (`shards.draw`, its split seeded by `seed`); shards that do not answer, or are not ready
+    (min_size, their rate limiter), sit the batch out. Each priority goes back to the shard its
+    item came from.
     """
 
     #: Pause before asking again after a "not yet" reply.
@@ -38,7 +49,7 @@ class LearnerActor:
 
     def __init__(
         self, learner: Learner, codec: Codec, keys: Keys, transport, *, replay: ReplayConfig, total_episodes: int,
-        weights_every: int, prefetch: int = 0, timeout_s: float = 5.0, vae: OnlineVAE | None = None,
+        weights_every: int, prefetch: int = 0, timeout_s: float = 5.0, vae: OnlineVAE | None = None, seed: int = 0,
     ):
         self.learner = learner
         self.codec = codec
@@ -48,9 +59,13 @@ class LearnerActor:
         self.total_episodes = total_episodes
         self.weights_every = weights_every
         self.timeout_s = timeout_s
-        self.priorities = transport.publisher(keys.priorities)
+        self.shard_keys = keys.replay_shards(replay.shards)
+        """The replay keys of each shard (the run's own with one replay service)."""
+        self.priorities = [transport.publisher(k.priorities) for k in self.shard_keys]
+        self.rng = np.random.default_rng(seed)
+        """Splits each batch across the replay shards (unused with one)."""
         self.weights = transport.publisher(keys.params("qnet"))
-        self.prefetched: queue.Queue[Sample] = queue.Queue(maxsize=max(prefetch, 1))
+        self.prefetched: queue.Queue[tuple[Sample, np.ndarray]] = queue.Queue(maxsize=max(prefetch, 1))
         self.prefetch = prefetch
         self._stop = threading.Event()
         self.lock = threading.Lock()
@@ -94,7 +109,10 @@ class LearnerActor:
         return msg.version
 
     def save(self, folder: str, counters: dict, arrays: dict | None = None) -> str:
-        """Checkpoint the learner and the driver's counters (and arrays, e.g. worker states) into `folder`."""
+        """Checkpoint the learner and the driver's counters (and arrays, e.g. worker states) into `folder`; with
+        replay shards, the state of the batch-splitting RNG goes with the counters."""
+        if len(self.shard_keys) > 1:
+            counters = {**counters, _SHARD_RNG: self.rng.bit_generator.state}
         with self.lock:
             return str(save_checkpoint(Path(folder), self.learner, counters, arrays, self.vae))
 
@@ -107,6 +125,8 @@ class LearnerActor:
         """
         with self.lock:
             counters = load_checkpoint(Path(folder), self.learner, self.vae)
+            if _SHARD_RNG in counters:
+                self.rng.bit_generator.state = counters.pop(_SHARD_RNG)
             self._continue_versions(min_version, min_vae_version)
             if self.vae is not None:
                 self._vae_restored = self.vae.updates > 0
@@ -140,19 +160,23 @@ class LearnerActor:
     # ------------------------------------------------------------------ training
     def update(self) -> dict | None:
         """One update on the next sample (None when the replay service has none to give yet)."""
-        sample = self._next_sample()
-        if sample is None:
+        drawn = self._next_sample()
+        if drawn is None:
             return None
-        return self.train_on(sample)
+        return self.train_on(*drawn)
 
-    def train_on(self, sample: Sample) -> dict:
-        """One double-DQN update on `sample`, then priorities (and, every weights_every updates, weights) out."""
+    def train_on(self, sample: Sample, shard: np.ndarray) -> dict:
+        """One double-DQN update on `sample`, then priorities (to `shard`, the shard of each item) and, every
+        weights_every updates, weights out."""
         began = time.perf_counter()
         with self.lock:
             metrics, priorities = self.learner.step(sample)
             if self.vae is not None:
                 self.vae.after_q_update(self.learner.updates)
-        self.priorities.put(self.codec.encode_priorities(sample.info.index, sample.info.generation, priorities))
+        info = sample.info
+        for k in np.unique(shard):
+            mine = shard == k
+            self.priorities[k].put(self.codec.encode_priorities(info.index[mine], info.generation[mine], priorities[mine]))
         self.sample_age = float(self.learner.version - np.mean(sample.version)) * self.weights_every
         if self.learner.updates % self.weights_every == 0:
             self.publish_weights()
@@ -170,12 +194,12 @@ class LearnerActor:
             while not self._stop.is_set() and (max_updates is None or done < max_updates):
                 waited = time.monotonic()
                 try:
-                    sample = self.prefetched.get(timeout=0.1)
+                    drawn = self.prefetched.get(timeout=0.1)
                 except queue.Empty:
                     self.sample_wait_s += time.monotonic() - waited
                     continue
                 self.sample_wait_s += time.monotonic() - waited
-                self.train_on(sample)
+                self.train_on(*drawn)
                 done += 1
         finally:
             self._stop.set()
@@ -206,26 +230,52 @@ class LearnerActor:
         }
 
     # ------------------------------------------------------------------ samples
-    def _request(self) -> Sample | None:
-        """Ask the replay service for one batch; None on "not yet", a timeout or a bad reply."""
+    def _request(self) -> tuple[Sample, np.ndarray] | None:
+        """One batch and the shard of each item; None on "not yet", a timeout or a bad reply."""
         self.request_id += 1
         beta = beta_at(self.replay, self.episodes, self.total_episodes)
-        request = self.codec.encode_sample_request(self.learner.config.batch_size, beta, self.request_id)
-        reply = self.transport.request(self.keys.sample, request, self.timeout_s)
+        batch = self.learner.config.batch_size
+        if len(self.shard_keys) == 1:
+            reply = self._ask(self.keys.sample, batch, beta)
+            self._reached(reply is not None)
+            sample = self._decode(self.codec.decode_sample, reply)
+            return None if sample is None else (sample, np.zeros(len(sample.agent), dtype=np.int64))
+        replies = [self._ask(keys.status, batch, beta) for keys in self.shard_keys]
+        self._reached(any(reply is not None for reply in replies))
+        statuses = [self._decode(self.codec.decode_status, reply) for reply in replies]
+
+        def ask(shard: int, count: int) -> Sample | None:
+            return self._decode(self.codec.decode_sample, self._ask(self.shard_keys[shard].sample, count, beta))
+
+        return draw(statuses, batch, beta, self.rng, ask)
+
+    def _ask(self, key: str, batch_size: int, beta: float) -> bytes | None:
+        """The reply to a sample request on `key` (a sample or a status), or None after a timeout (counted)."""
+        request = self.codec.encode_sample_request(batch_size, beta, self.request_id)
+        reply = self.transport.request(key, request, self.timeout_s)
         if reply is None:
             self.drops.add("timeout")
-            if self.unreachable_since is None:
-                self.unreachable_since = time.monotonic()
+        return reply
+
+    def _decode(self, decode, reply: bytes | None):
+        """What `decode` (decode_sample or decode_status) finds in `reply` after the request id; None for no reply or
+        a bad one (counted)."""
+        if reply is None:
             return None
-        self.unreachable_since = None
         try:
-            _, sample = self.codec.decode_sample(reply)
+            return decode(reply)[1]
         except DecodeError as error:
             self.drops.add(error.reason)
             return None
-        return sample
 
-    def _next_sample(self) -> Sample | None:
+    def _reached(self, answered: bool) -> None:
+        """Track since when the replay service (every shard) has stopped answering."""
+        if answered:
+            self.unreachable_since = None
+        elif self.unreachable_since is None:
+            self.unreachable_since = time.monotonic()
+
+    def _next_sample(self) -> tuple[Sample, np.ndarray] | None:
         if self.prefetch:
             try:
                 return self.prefetched.get_nowait()
@@ -235,13 +285,13 @@ class LearnerActor:
 
     def _prefetch_loop(self) -> None:
         while not self._stop.is_set():
-            sample = self._request()
-            if sample is None:
+            drawn = self._request()
+            if drawn is None:
                 self._stop.wait(self.RETRY_S)
                 continue
             while not self._stop.is_set():
                 try:
-                    self.prefetched.put(sample, timeout=0.1)
+                    self.prefetched.put(drawn, timeout=0.1)
                     break
                 except queue.Full:
                     continue

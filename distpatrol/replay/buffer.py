@@ -12,7 +12,7 @@ from distpatrol.replay.rate_limiter import RateLimiter
 from distpatrol.replay.samplers import PrioritizedSampler, Sampler, UniformSampler
 from distpatrol.replay.storage import Storage
 from distpatrol.replay.writers import RoundRobinWriter
-from distpatrol.types import Sample, SampleInfo, StepBatch
+from distpatrol.types import ReplayStatus, Sample, SampleInfo, StepBatch
 
 #: The streams of a worker not seen yet.
 _NO_STREAMS = np.zeros(0, dtype=np.int64)
@@ -203,14 +203,16 @@ class ReplayBuffer:
     # ------------------------------------------------------------------ reading
     def sample(self, batch_size: int, beta: float) -> Sample | None:
         """A batch of transitions with IS weights for `beta`, or None while min_size or the ratio say wait."""
-        if not len(self) or not self.limiter.can_sample(batch_size):
+        if not self.can_sample(batch_size):
             return None
         index, weight = self.sampler.sample(batch_size, beta, self.rng)
         self.limiter.sample(batch_size)
         self.sampled += batch_size
         records, state, next_state = self.storage.read(index)
         return Sample(
-            info=SampleInfo(index=index, generation=self.writer.generation[index], weight=weight),
+            info=SampleInfo(
+                index=index, generation=self.writer.generation[index], weight=weight, q=self.sampler.masses(index)
+            ),
             state=state,
             next_state=next_state,
             agent=records["agent"],
@@ -219,6 +221,16 @@ class ReplayBuffer:
             discount=records["discount"],
             version=records["version"],
         )
+
+    def can_sample(self, batch_size: int) -> bool:
+        """Whether `sample(batch_size, ...)` would give a batch now (a live transition, min_size and the ratio)."""
+        return len(self) > 0 and self.limiter.can_sample(batch_size)
+
+    def status(self, batch_size: int) -> ReplayStatus:
+        """The priority mass, smallest mass and size a sharded learner splits its batches by, and whether a batch is ready."""
+        size = len(self)
+        mass, min_q = self.sampler.mass_range(size) if size else (0.0, float("inf"))
+        return ReplayStatus(mass=mass, min_q=min_q, size=size, ready=self.can_sample(batch_size))
 
     def update_priorities(self, index: np.ndarray, generation: np.ndarray, priorities: np.ndarray) -> int:
         """update_if_present: set raw priorities (|delta| or delta^2) of slots whose generation still matches.

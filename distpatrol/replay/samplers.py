@@ -16,6 +16,7 @@ class Sampler(Protocol):
 
         sampler.add(slots)                          # new transitions, sampleable from now on
         index, weight = sampler.sample(64, beta, rng)
+        q = sampler.masses(index)                   # what those slots weigh in the draw
         sampler.update(index, priorities)           # raw |delta| or delta^2 of live slots
         sampler.remove(slots)                       # evicted or invalidated: never sampled again
     """
@@ -32,9 +33,25 @@ class Sampler(Protocol):
     def sample(self, batch_size: int, beta: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Draw `batch_size` live slots: (index int64, importance weight float32)."""
 
+    def masses(self, index: np.ndarray) -> np.ndarray:
+        """The sampling mass q of live slots `index` (float64): P(i) = q_i / total_mass."""
+
+    def mass_range(self, size: int) -> tuple[float, float]:
+        """(total mass, smallest mass of a live slot) of the `size` live slots (size > 0)."""
+
     @property
     def nbytes(self) -> int:
         """Bytes held."""
+
+
+def importance_weights(q: np.ndarray, q_min: float, beta: float) -> np.ndarray:
+    """IS weights (M P(i))^-beta normalised by the largest, (M P_min)^-beta: (q_i / q_min)^-beta as float32.
+
+    Examples:
+        >>> importance_weights(np.array([1.0, 4.0]), 1.0, 0.5).tolist()
+        [1.0, 0.5]
+    """
+    return np.power(np.asarray(q, dtype=np.float64) / q_min, -float(beta), dtype=np.float32)
 
 
 class UniformSampler:
@@ -82,6 +99,14 @@ class UniformSampler:
         if dead.any():
             index[dead] = rng.choice(np.flatnonzero(self.live), int(dead.sum()))
         return index, np.ones(batch_size, dtype=np.float32)
+
+    def masses(self, index: np.ndarray) -> np.ndarray:
+        """Every live slot weighs 1."""
+        return np.ones(len(index), dtype=np.float64)
+
+    def mass_range(self, size: int) -> tuple[float, float]:
+        """(size, 1): a uniform draw is a proportional one with unit masses."""
+        return float(size), 1.0
 
     @property
     def nbytes(self) -> int:
@@ -144,8 +169,15 @@ class PrioritizedSampler:
     def sample(self, batch_size: int, beta: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Stratified proportional draw with IS weights (q_i / q_min)^-beta (needs a live slot)."""
         index = self.tree.find((np.arange(batch_size) + rng.random(batch_size)) / batch_size)
-        q = self.tree.flat[index]
-        return index, np.power(q / self.tree.min_positive, -float(beta), dtype=np.float32)
+        return index, importance_weights(self.tree.flat[index], self.tree.min_positive, beta)
+
+    def masses(self, index: np.ndarray) -> np.ndarray:
+        """(p_i + eps)^alpha of slots `index`, as the tree holds them."""
+        return self.tree.flat[np.asarray(index, dtype=np.int64)].copy()
+
+    def mass_range(self, size: int) -> tuple[float, float]:
+        """The tree's total and its smallest positive leaf."""
+        return float(self.tree.total), float(self.tree.min_positive)
 
     def probabilities(self) -> np.ndarray:
         """P(i) of every slot (for tests and diagnostics)."""

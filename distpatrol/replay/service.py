@@ -10,10 +10,12 @@ from pathlib import Path
 import numpy as np
 
 from distpatrol.replay.buffer import ReplayBuffer
+from distpatrol.replay.shards import shard_of
 from distpatrol.replay.snapshot import capture, read_snapshot, release_freed_memory, restore, write_snapshot
 from distpatrol.sealed import remove_sealed
 from distpatrol.transport.codec import Codec, DecodeError, DropCounts
 from distpatrol.transport.keys import Keys
+from distpatrol.types import ReplayStatus
 
 
 #: The credits share while inserts are excused (no limit; a msgpack int).
@@ -33,6 +35,10 @@ class ReplayService:
     their steps (actors.credit_gate), so sample queries always get through. When the learner, once it
     has sampled, asks for nothing for `replay.learner_timeout_s`, the limiter excuses inserts until
     it asks again (the workers keep acting on their last weights while it restarts).
+
+    As shard `shard` of `shards` (replay.shards >= 2, with its shard's `keys`), it takes in only
+    the transitions of its workers (`shards.shard_of`), shares its credits among them, and answers
+    status queries (`ReplayStatus`), by which the learner splits each batch across the shards.
     """
 
     #: Seconds between two credit messages when nothing changed (how soon a new worker hears).
@@ -40,11 +46,16 @@ class ReplayService:
     #: Shortest time between two credit messages (at most this many seconds late after a change).
     CREDIT_EVERY_S = 0.005
 
-    def __init__(self, buffer: ReplayBuffer, codec: Codec, keys: Keys, *, n_workers: int = 1):
+    def __init__(self, buffer: ReplayBuffer, codec: Codec, keys: Keys, *, n_workers: int = 1, shard: int = 0, shards: int = 1):
         self.buffer = buffer
         self.codec = codec
         self.keys = keys
         self.n_workers = n_workers
+        self.shards = shards
+        self.workers = [w for w in range(n_workers) if shard_of(w, shards) == shard]
+        """The workers that write to this shard (all of them with one shard)."""
+        if not self.workers:
+            raise ValueError(f"replay shard {shard} of {shards} has none of the {n_workers} workers")
         self.gated = buffer.limiter.samples_per_insert is not None
         self.learner_timeout_s = buffer.config.learner_timeout_s if self.gated else None
         self._last_request: float | None = None
@@ -79,9 +90,13 @@ class ReplayService:
     def attach(self, transport) -> None:
         """Subscribe to every worker's transitions (inline: ingest is quick and thread-safe) and the priorities, and
         serve sample requests."""
-        transport.subscribe(self.keys.transitions_all, self.ingest, inline=True)
+        if self.shards == 1:
+            transport.subscribe(self.keys.transitions_all, self.ingest, inline=True)
+        for worker in self.workers if self.shards > 1 else ():
+            transport.subscribe(self.keys.transitions(worker), self.ingest, inline=True)
         transport.subscribe(self.keys.priorities, self.apply_priorities)
         transport.queryable(self.keys.sample, self.serve_sample)
+        transport.queryable(self.keys.status, self.serve_status)
         if self.gated:
             self._credits = transport.publisher(self.keys.credits)
 
@@ -101,7 +116,7 @@ class ReplayService:
         with self.lock:
             self._excuse_if_learner_gone()
             headroom = self.buffer.limiter.headroom()
-            share = _UNLIMITED_SHARE if math.isinf(headroom) else math.ceil(headroom / self.n_workers)
+            share = _UNLIMITED_SHARE if math.isinf(headroom) else math.ceil(headroom / len(self.workers))
             next_seq = [self.buffer.next_seq.get(w, 0) for w in range(self.n_workers)]
         return self.codec.encode_credits(share, np.array(next_seq, dtype=np.int64))
 
@@ -171,6 +186,20 @@ class ReplayService:
         if self.gated and sample is not None:
             self.changed.set()
         return self.codec.encode_sample(sample, request.request_id)
+
+    def serve_status(self, payload: bytes) -> bytes:
+        """Answer a sample request on the status key with this shard's ReplayStatus for its batch size (nothing is
+        drawn); a bad request gets the status of an empty shard, which no learner samples."""
+        try:
+            request = self.codec.decode_sample_request(payload)
+        except DecodeError as error:
+            self.drops.add(error.reason)
+            return self.codec.encode_status(ReplayStatus(mass=0.0, min_q=math.inf, size=0, ready=False), 0)
+        with self.lock:
+            self._last_request = time.monotonic()
+            self.buffer.limiter.excusing = False
+            status = self.buffer.status(request.batch_size)
+        return self.codec.encode_status(status, request.request_id)
 
     def apply_priorities(self, key: str, payload: bytes) -> int:
         """Write back new priorities of sampled slots still holding the same transitions; returns how many applied."""

@@ -16,12 +16,12 @@ import numpy as np
 with atheris.instrument_imports(include=["distpatrol.transport"]):  # the whole decoder, nothing left out
     from distpatrol.transport.codec import Codec, DecodeError, Limits
 
-from distpatrol.types import Sample, SampleInfo, StepBatch, StepState, WeightsMsg
+from distpatrol.types import ReplayStatus, Sample, SampleInfo, StepBatch, StepState, WeightsMsg
 
 CODEC = Codec(Limits(n_agents=2, height=4, width=5, trail_length=3, max_lakes=8, max_sample=16, max_message_bytes=1 << 16))
 DECODERS = (
     CODEC.decode_step_batch, CODEC.decode_sample_request, CODEC.decode_sample, CODEC.decode_priorities,
-    CODEC.decode_weights, CODEC.decode_credits, CODEC.decode_vae_examples,
+    CODEC.decode_weights, CODEC.decode_credits, CODEC.decode_vae_examples, CODEC.decode_status,
 )
 
 
@@ -41,7 +41,8 @@ def seeds() -> list[bytes]:
         valid=np.ones((2, 2), bool),
     )
     sample = Sample(
-        info=SampleInfo(index=index, generation=index, weight=np.ones(3, np.float32)), state=_state(3), next_state=_state(3),
+        info=SampleInfo(index=index, generation=index, weight=np.ones(3, np.float32), q=np.ones(3)), state=_state(3),
+        next_state=_state(3),
         agent=np.zeros(3, np.int64), action=index, reward=np.ones(3, np.float32), discount=np.ones(3, np.float32),
         version=index,
     )
@@ -50,6 +51,7 @@ def seeds() -> list[bytes]:
         CODEC.encode_priorities(index, index, np.ones(3)), CODEC.encode_weights(WeightsMsg(1, b"w" * 32), "qnet"),
         CODEC.encode_credits(4, index),
         CODEC.encode_vae_examples(1, np.ones((2, 4, 5), bool), np.full((2, 4, 5), 0.5, np.float32), np.zeros((2, 4, 5), np.float32)),
+        CODEC.encode_status(ReplayStatus(mass=3.0, min_q=1.0, size=3, ready=True), 3),
     ]
 
 

@@ -14,9 +14,9 @@ import msgpack
 import numpy as np
 
 from distpatrol.transport.keys import NETS
-from distpatrol.types import Sample, SampleInfo, StepBatch, StepState, WeightsMsg
+from distpatrol.types import ReplayStatus, Sample, SampleInfo, StepBatch, StepState, WeightsMsg
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 """Bumped on every change of a message's layout; receivers drop other versions."""
 
 REASONS = ("oversized", "malformed", "version", "kind", "keys", "dtype", "shape", "value", "non_finite", "checksum")
@@ -70,8 +70,9 @@ _STATE_KEYS = frozenset({"idleness", "estimate", "positions", "active", "trail"}
 _REQUEST_KEYS = frozenset({"v", "k", "id", "batch_size", "beta"})
 _SAMPLE_KEYS = frozenset({"v", "k", "id", "sample"})
 _SAMPLE_BODY_KEYS = frozenset(
-    {"index", "generation", "weight", "state", "next_state", "agent", "action", "reward", "discount", "version"}
+    {"index", "generation", "weight", "q", "state", "next_state", "agent", "action", "reward", "discount", "version"}
 )
+_STATUS_KEYS = frozenset({"v", "k", "id", "mass", "min_q", "size", "ready"})
 _WEIGHTS_KEYS = frozenset({"v", "k", "net", "version", "sha256", "blob"})
 _CREDIT_KEYS = frozenset({"v", "k", "share", "next_seq"})
 _VAE_EXAMPLE_KEYS = frozenset({"v", "k", "worker", "visited", "samples", "truth"})
@@ -191,7 +192,7 @@ class DropCounts:
 
 
 class Codec:
-    """Encodes the seven messages and decodes them strictly against `Limits`.
+    """Encodes the eight messages and decodes them strictly against `Limits`.
 
     A StepBatch or a priority update is a frame: a fixed header (`StepHeader`, `PriorityHeader`)
     then its arrays back to back in the order of `_step_fields` (widest items first, so each one
@@ -321,7 +322,8 @@ class Codec:
             info = sample.info
             body = {
                 "index": _wire("index", info.index, _I64), "generation": _wire("generation", info.generation, _I64),
-                "weight": _wire("weight", info.weight, _F32), "state": _encode_state(sample.state),
+                "weight": _wire("weight", info.weight, _F32), "q": _wire("q", info.q, _F64),
+                "state": _encode_state(sample.state),
                 "next_state": _encode_state(sample.next_state), "agent": _wire("agent", sample.agent, _I64),
                 "action": _wire("action", sample.action, _I64), "reward": _wire("reward", sample.reward, _F32),
                 "discount": _wire("discount", sample.discount, _F32), "version": _wire("version", sample.version, _I64),
@@ -339,17 +341,19 @@ class Codec:
         index = _array(body["index"], "index", _I64, (None,), lim.max_sample)
         rows = (len(index),)
         a = {name: _array(body[name], name, dtype, rows) for name, dtype in (
-            ("generation", _I64), ("weight", _F32), ("agent", _I64), ("action", _I64), ("reward", _F32),
+            ("generation", _I64), ("weight", _F32), ("q", _F64), ("agent", _I64), ("action", _I64), ("reward", _F32),
             ("discount", _F32), ("version", _I64),
         )}
         for name, high in (("generation", _INT64_MAX), ("version", _INT64_MAX), ("agent", lim.n_agents - 1),
                            ("action", 7)):
             _check_within(a[name], name, 0, high)
         _check_within(index, "index", 0, _INT64_MAX)
-        for name in ("weight", "reward", "discount"):
+        for name in ("weight", "q", "reward", "discount"):
             _check_finite(a[name], name)
+        if not a["q"].min() > 0.0:
+            raise DecodeError("value", "q: expected sampling masses > 0")
         return request_id, Sample(
-            info=SampleInfo(index=index, generation=a["generation"], weight=a["weight"]),
+            info=SampleInfo(index=index, generation=a["generation"], weight=a["weight"], q=a["q"]),
             state=self._decode_state(body["state"], "state", rows[0]),
             next_state=self._decode_state(body["next_state"], "next_state", rows[0]), agent=a["agent"],
             action=a["action"], reward=a["reward"], discount=a["discount"], version=a["version"],
@@ -369,6 +373,27 @@ class Codec:
         )
         self._check_cells(state.positions, state.trail, name)
         return state
+
+    # ------------------------------------------------------------------ replay status
+    def encode_status(self, status: ReplayStatus, request_id: int) -> bytes:
+        """A replay shard's answer to request `request_id` on its status key: its mass, smallest mass, size and readiness."""
+        return _pack(
+            "replay_status", id=int(request_id), mass=float(status.mass), min_q=float(status.min_q),
+            size=int(status.size), ready=bool(status.ready),
+        )
+
+    def decode_status(self, data: bytes) -> tuple[int, ReplayStatus]:
+        """(request_id, status) with a finite mass >= 0, min_q > 0 (+inf: empty), size >= 0, or DecodeError."""
+        msg = _unpack(data, "replay_status", _STATUS_KEYS, self.limits.max_message_bytes)
+        mass, min_q, ready = msg["mass"], msg["min_q"], msg["ready"]
+        if type(mass) is not float or not 0.0 <= mass < math.inf:
+            raise DecodeError("value", f"mass: expected a finite float >= 0, got {mass!r}")
+        if type(min_q) is not float or not min_q > 0.0:
+            raise DecodeError("value", f"min_q: expected a float > 0, got {min_q!r}")
+        if type(ready) is not bool:
+            raise DecodeError("value", f"ready: expected a bool, got {ready!r}")
+        status = ReplayStatus(mass=mass, min_q=min_q, size=_int(msg, "size"), ready=ready)
+        return _int(msg, "id"), status
 
     # ------------------------------------------------------------------ credits
     def encode_credits(self, share: int, next_seq: np.ndarray) -> bytes:

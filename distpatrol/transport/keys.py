@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from dataclasses import dataclass
 
@@ -27,7 +28,7 @@ def _index(what: str, value: int) -> int:
 
 @dataclass(frozen=True)
 class Keys:
-    """Key expressions of one run.
+    """Key expressions of one run; with `shard` k (replay.shards >= 2), its replay keys are shard k's.
 
     Examples:
         >>> keys = Keys("demo")
@@ -35,13 +36,32 @@ class Keys:
         ('distpatrol/demo/transitions/3', 'distpatrol/demo/transitions/*', 'distpatrol/demo/params/qnet')
         >>> keys.transitions_worker("distpatrol/demo/transitions/3")
         3
+        >>> keys.sample, keys.for_shard(1).sample
+        ('distpatrol/demo/replay/sample', 'distpatrol/demo/replay/1/sample')
     """
 
     run: str
     """Run name: letters, digits, `_`, `.` and `-`."""
+    shard: int | None = None
+    """The replay shard whose sample, status, priorities and credits keys these are (None: the one replay service)."""
 
     def __post_init__(self):
         _chunk("run", self.run)
+        if self.shard is not None:
+            _index("shard", self.shard)
+
+    def for_shard(self, shard: int) -> Keys:
+        """The same keys, with replay shard `shard`'s replay keys."""
+        return dataclasses.replace(self, shard=shard)
+
+    def replay_shards(self, shards: int) -> list[Keys]:
+        """The keys of each of `shards` replay shards: these keys themselves with one replay service."""
+        return [self] if shards == 1 else [self.for_shard(k) for k in range(shards)]
+
+    @property
+    def replay(self) -> str:
+        """The prefix of the replay service's keys: `replay`, or `replay/<shard>`."""
+        return f"{self.prefix}/replay" if self.shard is None else f"{self.prefix}/replay/{self.shard}"
 
     @property
     def prefix(self) -> str:
@@ -67,17 +87,22 @@ class Keys:
     @property
     def sample(self) -> str:
         """The replay service's sample queryable."""
-        return f"{self.prefix}/replay/sample"
+        return f"{self.replay}/sample"
+
+    @property
+    def status(self) -> str:
+        """The replay service's status queryable (priority mass, size, readiness: what a sharded learner splits by)."""
+        return f"{self.replay}/status"
 
     @property
     def priorities(self) -> str:
         """Where the learner publishes new priorities."""
-        return f"{self.prefix}/replay/priorities"
+        return f"{self.replay}/priorities"
 
     @property
     def credits(self) -> str:
         """Where the replay service publishes insert credits (when replay.samples_per_insert is set)."""
-        return f"{self.prefix}/replay/credits"
+        return f"{self.replay}/credits"
 
     def params(self, net: str) -> str:
         """Where the learner broadcasts the versioned parameters of `net` ("qnet" or "vae")."""

@@ -62,7 +62,7 @@ def random_sample(seed: int = 0, rows: int = 6) -> Sample:
     return Sample(
         info=SampleInfo(
             index=rng.integers(0, 1000, rows), generation=rng.integers(0, 50, rows),
-            weight=rng.random(rows, dtype=np.float32),
+            weight=rng.random(rows, dtype=np.float32), q=rng.random(rows) + 0.5,
         ),
         state=random_state(rng, rows), next_state=random_state(rng, rows), agent=rng.integers(0, N, rows),
         action=rng.integers(0, 8, rows), reward=rng.standard_normal(rows, dtype=np.float32),
