@@ -58,7 +58,7 @@ class _Kill:
     """The newest complete checkpoint at the kill (folder, updates): what a killed learner comes back from."""
 
     def __call__(self, stats: dict, elapsed: float) -> None:
-        victim, learner, workers = stats[self.role], stats["learner"], stats["workers"]
+        victim, learner, workers = _victim(stats[self.role]), stats["learner"], stats["workers"]
         self.snapshot = {k: v for k, v in stats["driver"].items() if k.startswith("replay_snapshot")} or self.snapshot
         self.restarts = {k: stats["driver"][k] for k in ("role_restarts", "worker_restarts")}
         env_steps = sum(w["env_steps"] for w in workers)
@@ -69,12 +69,14 @@ class _Kill:
                 self.killed_pid, self.killed_s = victim["pid"], elapsed
                 self.restarts_at_kill = self.restarts["role_restarts"]
                 self.before = {"updates": learner["updates"], "size": stats["replay"]["size"], "env_steps": env_steps,
-                               "version": learner["version"]}
+                               "version": learner["version"], "timeouts": learner["dropped"].get("timeout", 0)}
                 self.checkpoint = _newest_checkpoint(self.out)  # no save is in flight: the driver calls this hook
                 os.kill(victim["pid"], signal.SIGKILL)
             return
         since = elapsed - self.killed_s
-        if self.detected_s is None and (victim["pid"] != self.killed_pid or learner.get("replay_unreachable_s", 0) > 0):
+        timed_out = learner["dropped"].get("timeout", 0) > self.before["timeouts"]  # with shards: one of them is silent
+        if self.detected_s is None and (victim["pid"] != self.killed_pid or learner.get("replay_unreachable_s", 0) > 0
+                                        or timed_out):
             self.detected_s = since
         if self.back_s is None:
             # back once the driver has restarted it (and restored it): a poll may meet the new process before that
@@ -94,7 +96,8 @@ def chaos_role_kill(
     cfg: ExperimentConfig, out: Path, *, role: str, kill_at_s: float = 90.0, after_s: float = 60.0,
     snapshot_every_s: float = 30.0, log: TextIO = sys.stderr,
 ) -> dict:
-    """Run `cfg`, SIGKILL `role` ("replay" or "learner") at `kill_at_s`, go on `after_s` more.
+    """Run `cfg`, SIGKILL `role` ("replay" or "learner"; with replay.shards >= 2, replay shard 0) at `kill_at_s`, go on
+    `after_s` more.
 
     The replay service comes back refilled from the newest snapshot (one every
     `snapshot_every_s`); the learner from the newest checkpoint (every train.checkpoint_every
@@ -131,6 +134,9 @@ def chaos_role_kill(
             "within_budgets": None not in (hook.detected_s, hook.resumed_s)
             and hook.detected_s <= DETECT_BUDGET_S and hook.resumed_s <= RESUME_BUDGET_S,
         }
+        if cfg.replay.shards > 1:  # shard 0 was killed: the learner must have trained on the others meanwhile
+            while_down = (hook.back.get("updates") or 0) - (hook.before.get("updates") or 0)
+            result |= {"learner_updates_while_down": while_down, "within_budgets": result["within_budgets"] and while_down > 0}
     else:
         result["within_budgets"] = None not in (hook.back_s, hook.resumed_s, hook.weights_s) \
             and hook.back_s + hook.resumed_s <= LEARNER_BUDGET_S and hook.weights_s <= WEIGHTS_BUDGET_S
@@ -138,6 +144,11 @@ def chaos_role_kill(
     result["passed"] = bool(result["within_budgets"] and result["accounted_exactly"] and not result["duplicates"]
                             and hook.restarts == {"role_restarts": 1, "worker_restarts": 0})
     return result
+
+
+def _victim(stats: dict) -> dict:
+    """The stats of the role a kill targets: with replay.shards >= 2, replay shard 0 (the others keep serving)."""
+    return stats["shards"][0] if "shards" in stats else stats
 
 
 def _newest_checkpoint(out: Path) -> dict:

@@ -65,7 +65,7 @@ class _Throttle:
 
 def _ingest_delay(seconds: float):
     """The driver's action that makes every replay ingest sleep `seconds` first (0: full speed again)."""
-    return lambda roles: roles.replay.call(HostedReplay.set_ingest_delay, seconds)
+    return lambda roles: [replay.call(HostedReplay.set_ingest_delay, seconds) for replay in roles.replays]
 
 
 def chaos_slow_consumer(

@@ -300,7 +300,7 @@ class RayConfig:
     worker_cpus: float = param(0.5, gt=0.0)
     """CPUs reserved per env worker (fractional, so a 2-CPU machine holds every role)."""
     replay_cpus: float = param(0.25, gt=0.0)
-    """CPUs reserved for the replay service."""
+    """CPUs reserved for the replay service (each replay shard)."""
     learner_cpus: float = param(0.75, gt=0.0)
     """CPUs reserved for the learner."""
     learner_gpus: float = param(0.0, ge=0.0)

@@ -19,7 +19,7 @@ from distpatrol.launch.local import Schedule, TrainLog, open_log
 from distpatrol.launch.progress import Progress
 from distpatrol.launch.ray_backend import RayRoles, node_ip, start_ray, stop_ray, wait
 from distpatrol.launch.roles import (
-    PERIODIC_SNAPSHOT, env_facts, make_codec, make_keys, newest_replay_snapshots, open_transport, resume_replay,
+    PERIODIC_SNAPSHOT, env_facts, make_codec, make_keys, newest_replay_snapshots, open_transport, replay_dir, resume_replay,
 )
 from distpatrol.launch.signals import StopRequest
 from distpatrol.launch.wiring import metrics_hosts, plan_connects
@@ -111,12 +111,14 @@ class _Driver:
         """Place the roles, resume them from the checkpoint `resume`, open the driver's transport and metrics, start the loops."""
         cfg = self.cfg
         roles = self.roles = RayRoles(cfg, config_text)
-        for info in (roles.replay_info, roles.learner_info):
+        for info in (*roles.replay_infos, roles.learner_info):
             if info["endpoints"]:
                 print(f"[train] {info['role']} on node {info['node']} listens on {', '.join(info['endpoints'])}", file=self.log)
         if resume is not None:
             counters = roles.learner.call(HostedLearner.restore, str(resume))
-            resume_replay(cfg, lambda shard, folder: roles.replay.call(HostedReplay.restore, folder, timeout=600), resume, self.log)
+            resume_replay(
+                cfg, lambda shard, folder: roles.replays[shard].call(HostedReplay.restore, folder, timeout=600), resume, self.log
+            )
             self.record = open_log(self.out, counters["episodes"])
             for worker, saved in zip(roles.workers, counters["workers"], strict=False):
                 if saved is not None:  # None: the worker was down at every checkpoint
@@ -156,7 +158,7 @@ class _Driver:
             print(f"[train] {role.name} {role.ident} crashed and is being restarted ({role.restarts})", file=self.log)
             self.roles.refresh(role)
             if role.name == "replay":
-                _refill_replay(self.out, self.roles, self.log)
+                _refill_replay(self.out, self.cfg, self.roles, role.ident, self.log)
             elif role.name == "learner":
                 _reload_learner(self.out, self.roles, self.log)
             if self.metrics is not None:  # its metrics moved to a new port
@@ -173,8 +175,12 @@ class _Driver:
         """The periodic replay snapshot (train.replay_snapshot_every_s), then the checkpoint, each when due."""
         t = self.cfg.train
         if t.replay_snapshot_every_s and time.monotonic() - self.last_snapshot >= t.replay_snapshot_every_s:
-            periodic = str(self.out / "replay" / PERIODIC_SNAPSHOT)
-            self.snapshot = self._replay_snapshot(0, periodic, t.replay_snapshots) or self.snapshot
+            shards = self.cfg.replay.shards
+            done = [self._replay_snapshot(k, str(replay_dir(self.out, k, shards) / PERIODIC_SNAPSHOT), t.replay_snapshots)
+                    for k in range(shards)]
+            if all(done):  # a shard that is down keeps the figures of the last complete round
+                self.snapshot = {"bytes": sum(d["bytes"] for d in done), "held_s": max(d["held_s"] for d in done),
+                                 "seconds": sum(d["seconds"] for d in done)}
             self.last_snapshot = time.monotonic()
         self.schedule.checkpoint(self._save, self._replay_snapshot)
 
@@ -185,7 +191,7 @@ class _Driver:
         lag = (learner["version"] - np.mean([w["policy_version"] for w in workers])) * self.cfg.train.weights_every
         stats["driver"] = record.driver_stats(
             policy_lag=lag, worker_restarts=sum(w.restarts for w in roles.workers),
-            role_restarts=roles.replay.restarts + roles.learner.restarts,
+            role_restarts=sum(replay.restarts for replay in roles.replays) + roles.learner.restarts,
             **({"replay_snapshot_s": snapshot["seconds"], "replay_snapshot_held_s": snapshot["held_s"],
                 "replay_snapshot_bytes": snapshot["bytes"]} if snapshot else {}),
         )
@@ -236,8 +242,8 @@ class _Driver:
         return self.roles.learner.try_call(HostedLearner.save, folder, self._counters())
 
     def _replay_snapshot(self, shard: int, folder: str, keep: int) -> dict | None:
-        """Snapshot the replay buffer into `folder` (None: the replay service is down)."""
-        return self.roles.replay.try_call(HostedReplay.snapshot, folder, keep, timeout=600)
+        """Snapshot replay shard `shard`'s buffer into `folder` (None: it is down)."""
+        return self.roles.replays[shard].try_call(HostedReplay.snapshot, folder, keep, timeout=600)
 
     def _counters(self) -> dict:
         """What a resumed run needs besides the learner: the episode count and each worker's schedule and RNG."""
@@ -265,9 +271,24 @@ def accounted(replay: dict) -> int:
     return replay["messages"] + sum(replay["dropped"].values()) + replay["restored_messages"] + lost
 
 
+def replay_stats(shards: list[dict | None]) -> dict | None:
+    """The replay service's stats; with replay.shards >= 2, each shard's ("shards") and their counters summed
+    (drops by reason; the pid per shard only)."""
+    if len(shards) == 1:
+        return shards[0]
+    known = [s for s in shards if s is not None]
+    summed = {key: sum(s[key] for s in known) for key, value in (known[0] if known else {}).items()
+              if isinstance(value, int | float) and not isinstance(value, bool) and key != "pid"}
+    dropped: dict[str, int] = {}
+    for s in known:
+        for reason, count in s["dropped"].items():
+            dropped[reason] = dropped.get(reason, 0) + count
+    return {**summed, "dropped": dropped, "shards": shards}
+
+
 def _write_targets(out: Path, metrics: MetricsServer, roles: RayRoles) -> None:
     """The scrape targets of the driver and of every role, as they serve now."""
-    infos = [roles.replay_info, roles.learner_info, *roles.worker_info]
+    infos = [*roles.replay_infos, roles.learner_info, *roles.worker_info]
     write_targets(out / TARGETS_FILE, [metrics.target] + [i["metrics"] for i in infos if i["metrics"]])
 
 
@@ -276,7 +297,7 @@ def _poll(roles: RayRoles) -> dict:
     for role in roles.all:
         if not role.closed:
             role.last_stats = role.try_call(HostedRole.stats, default=role.last_stats)
-    stats = {"replay": roles.replay.last_stats, "learner": roles.learner.last_stats}
+    stats = {"replay": replay_stats([replay.last_stats for replay in roles.replays]), "learner": roles.learner.last_stats}
     stats["workers"] = [w.last_stats for w in roles.workers]
     published = roles.learner.published  # a poll may already meet a restarted learner, at version 0
     for key in ("version", "vae_version"):
@@ -301,11 +322,11 @@ def _reload_learner(out: Path, roles: RayRoles, log: TextIO) -> None:
     print(f"[train] learner restored from {folder}; its weights go out as version {published + 1} on", file=log)
 
 
-def _refill_replay(out: Path, roles: RayRoles, log: TextIO) -> None:
-    """Load the newest complete replay snapshot of the run into a restarted replay service (empty if none)."""
-    for folder in newest_replay_snapshots(out):
+def _refill_replay(out: Path, cfg: ExperimentConfig, roles: RayRoles, shard: int, log: TextIO) -> None:
+    """Load replay shard `shard`'s newest complete snapshot of the run into it, restarted (empty if none)."""
+    for folder in newest_replay_snapshots(out, shard, cfg.replay.shards):
         try:
-            restored = roles.replay.call(HostedReplay.restore, str(folder), timeout=600)
+            restored = roles.replays[shard].call(HostedReplay.restore, str(folder), timeout=600)
         except ValueError as error:  # an incomplete or altered snapshot (SnapshotError): try the next newest
             print(f"[train] {folder} cannot be used ({error})", file=log)
             continue

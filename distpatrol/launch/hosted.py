@@ -40,7 +40,7 @@ class HostedRole:
     ):
         self.cfg, self.ident, self.node_ip = cfg, ident, node_ip
         if listen is None:
-            planned = plan_listeners(cfg, self.name, node_ip)
+            planned = plan_listeners(cfg, self.name, node_ip, ident=ident)
             listen, self.endpoints = list(planned.bind), list(planned.reported)
         else:
             self.endpoints = list(reported_endpoints(listen, node_ip))
@@ -93,13 +93,14 @@ class HostedRole:
 
 
 class HostedReplay(HostedRole):
-    """The replay service: serves samples and takes transitions while it runs; snapshots and restores its buffer."""
+    """The replay service (replay shard `ident`): serves samples and takes transitions while it runs; snapshots and
+    restores its buffer."""
 
     name = "replay"
     role: ReplayService
 
     def _build(self, facts: EnvFacts) -> ReplayService:
-        return make_replay_service(self.cfg, self.transport, facts=facts)
+        return make_replay_service(self.cfg, self.transport, facts=facts, shard=self.ident)
 
     def snapshot(self, folder: str, keep: int) -> dict:
         """Write the buffer to `folder`, keeping `keep` sibling snapshots; the bytes written and the seconds held."""

@@ -133,16 +133,19 @@ class RemoteRole:
 
 
 class RayRoles:
-    """Places the replay service, the learner and the env workers as Ray actors in one placement group.
+    """Places the replay shards (replay.shards, one replay service by default), the learner and the env workers as Ray
+    actors in one placement group.
 
-    Each role binds on its own node and reports its endpoints from `describe()`: the replay service is
+    Each role binds on its own node and reports its endpoints from `describe()`: the replay shards are
     placed and ready first, the learner dials what it reported, and the workers dial both
     (`reported`, which the driver dials too). A worker Ray restarts gets the same endpoints.
     """
 
     def __init__(self, cfg: ExperimentConfig, config_text: str):
         r = cfg.ray
-        bundles = [{"CPU": r.replay_cpus}, {"CPU": r.learner_cpus, **({"GPU": r.learner_gpus} if r.learner_gpus else {})}]
+        shards = cfg.replay.shards
+        bundles = [{"CPU": r.replay_cpus} for _ in range(shards)]
+        bundles += [{"CPU": r.learner_cpus, **({"GPU": r.learner_gpus} if r.learner_gpus else {})}]
         bundles += [{"CPU": r.worker_cpus} for _ in range(cfg.train.workers)]
         self.group = placement_group(bundles, strategy=r.placement)
         ray.get(self.group.ready(), timeout=60)
@@ -156,23 +159,25 @@ class RayRoles:
             listen = None
             if name in LISTENING:
                 plan = ray.remote(_plan_listeners).options(num_cpus=0.001, scheduling_strategy=bundle)
-                listen = ray.get(plan.remote(config_text, name), timeout=60)
+                listen = ray.get(plan.remote(config_text, name, ident), timeout=60)
             handle = ACTORS[name].options(
                 num_cpus=cpus, num_gpus=gpus, max_restarts=restarts, max_concurrency=4, scheduling_strategy=bundle,
             ).remote(config_text, ident, listen, plan_connects(cfg, name, self.reported))
             return RemoteRole(name, ident, handle)
 
-        self.replay = place(0, r.replay_cpus, 0, r.max_restarts, "replay", 0)
-        self.replay_info = self.replay.call(HostedRole.describe, timeout=120)
-        self.reported["replay"] = self.replay_info["endpoints"]
-        self.learner = place(1, r.learner_cpus, r.learner_gpus, r.max_restarts, "learner", 0)
+        self.replays = [place(k, r.replay_cpus, 0, r.max_restarts, "replay", k) for k in range(shards)]
+        self.replay_infos = [replay.call(HostedRole.describe, timeout=120) for replay in self.replays]
+        self.reported["replay"] = [endpoint for info in self.replay_infos for endpoint in info["endpoints"]]
+        self.learner = place(shards, r.learner_cpus, r.learner_gpus, r.max_restarts, "learner", 0)
         self.learner_info = self.learner.call(HostedRole.describe, timeout=120)
         self.reported["learner"] = self.learner_info["endpoints"]
-        self.workers = [place(2 + w, r.worker_cpus, 0, r.max_restarts, "worker", w) for w in range(cfg.train.workers)]
+        self.workers = [
+            place(shards + 1 + w, r.worker_cpus, 0, r.max_restarts, "worker", w) for w in range(cfg.train.workers)
+        ]
         self.worker_info = ray.get([w.handle.describe.remote() for w in self.workers], timeout=120)
 
     def refresh(self, role: RemoteRole, timeout: float = 120.0) -> dict:
-        """A restarted role's facts (its new metrics endpoint among them), kept in replay_info, learner_info or worker_info.
+        """A restarted role's facts (its new metrics endpoint among them), kept in replay_infos, learner_info or worker_info.
 
         Waits while Ray is still bringing the actor back (it answers "unavailable" meanwhile).
         """
@@ -185,16 +190,16 @@ class RayRoles:
                 if time.monotonic() >= deadline:
                     raise
                 time.sleep(0.5)
-        if role.name in ("replay", "learner"):
-            setattr(self, f"{role.name}_info", info)
+        if role.name == "learner":
+            self.learner_info = info
         else:
-            self.worker_info[role.ident] = info
+            (self.replay_infos if role.name == "replay" else self.worker_info)[role.ident] = info
         return info
 
     @property
     def all(self) -> list[RemoteRole]:
-        """Every role, replay first."""
-        return [self.replay, self.learner, *self.workers]
+        """Every role, the replay shards first."""
+        return [*self.replays, self.learner, *self.workers]
 
     def failed(self) -> list[RemoteRole]:
         """Roles whose loop ended with an error (an actor crash); restartable workers get their loop back."""
@@ -224,10 +229,10 @@ class RayRoles:
         remove_placement_group(self.group)
 
 
-def _plan_listeners(config_text: str, role: str) -> list[str]:
-    """Run on a role's bundle: the endpoints it will bind there (free ports found on that node)."""
+def _plan_listeners(config_text: str, role: str, ident: int) -> list[str]:
+    """Run on a role's bundle: the endpoints role `ident` will bind there (free ports found on that node)."""
     cfg = parse_config(ExperimentConfig, config_text, source="driver config")
-    return list(plan_listeners(cfg, role, node_ip()).bind)
+    return list(plan_listeners(cfg, role, node_ip(), ident=ident).bind)
 
 
 def wait(refs: list, timeout: float) -> None:

@@ -39,19 +39,21 @@ class Listeners:
 
 def plan_listeners(
     cfg: ExperimentConfig, role: str, node_ip: str = LOCAL_NODE, *, find_port: Callable[[str], int] = free_port,
+    ident: int = 0,
 ) -> Listeners:
-    """Where `role` listens, decided in its own process on its own node (`node_ip`).
+    """Where `role` (instance `ident`: replay shard k) listens, decided in its own process on its own node (`node_ip`).
 
     Peer mode: the replay service and the learner listen on transport.host (auto: `node_ip`) at
-    their configured port, or `find_port(host)` (one free on this node); a wildcard bind is
-    reported as `node_ip`.
+    their configured port (replay shard k: replay_port + k), or `find_port(host)` (one free on this
+    node); a wildcard bind is reported as `node_ip`.
     Client mode, and every other role: nowhere.
     """
     t = cfg.transport
     if t.mode == "client" or role not in LISTENING:
         return Listeners()
     host = bind_host(t.host, node_ip)
-    port = getattr(t, f"{role}_port") or find_port(host)
+    configured = getattr(t, f"{role}_port")
+    port = configured + ident if configured else find_port(host)
     return Listeners(
         (make_endpoint(t.protocol, host, port),), (make_endpoint(t.protocol, reachable_host(t.host, node_ip), port),)
     )

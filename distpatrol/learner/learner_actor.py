@@ -17,9 +17,9 @@ from distpatrol.learner.checkpoint import load_checkpoint, save_checkpoint
 from distpatrol.learner.learner import Learner
 from distpatrol.learner.online_vae import OnlineVAE
 from distpatrol.metrics.histogram import Histogram
+from distpatrol.replay.shards import draw
 from distpatrol.transport.codec import Codec, DecodeError, DropCounts
 from distpatrol.transport.keys import Keys
-from distpatrol.replay.shards import draw
 from distpatrol.types import Sample
 
 

@@ -88,12 +88,11 @@ class ReplayService:
         """The worker id of each transitions key seen (up to _KNOWN_KEYS of them)."""
 
     def attach(self, transport) -> None:
-        """Subscribe to every worker's transitions (inline: ingest is quick and thread-safe) and the priorities, and
-        serve sample requests."""
-        if self.shards == 1:
-            transport.subscribe(self.keys.transitions_all, self.ingest, inline=True)
-        for worker in self.workers if self.shards > 1 else ():
-            transport.subscribe(self.keys.transitions(worker), self.ingest, inline=True)
+        """Subscribe to the transitions (inline: ingest is quick and thread-safe) of every worker (a shard: of its
+        workers) and to the priorities, and serve sample and status requests."""
+        one = self.shards == 1
+        for expression in [self.keys.transitions_all] if one else [self.keys.transitions(w) for w in self.workers]:
+            transport.subscribe(expression, self.ingest, inline=True)
         transport.subscribe(self.keys.priorities, self.apply_priorities)
         transport.queryable(self.keys.sample, self.serve_sample)
         transport.queryable(self.keys.status, self.serve_status)

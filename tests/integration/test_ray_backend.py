@@ -125,6 +125,22 @@ def test_a_smoke_run_trains_and_every_message_is_accounted_for(embedded_ray, tmp
             socket.create_connection((host, int(port)), timeout=2)
 
 
+def test_two_replay_shards_on_ray_each_take_their_workers_serve_and_snapshot(embedded_ray, tmp_path):
+    cfg = smoke("train.workers=2", "replay.shards=2", "ray.replay_cpus=0.125", "train.episodes=6", "train.eval_every=1000",
+                "train.checkpoint_every=1000", "replay.samples_per_insert=1.0", "replay.error_buffer=16")
+    record = train_distributed(cfg, tmp_path, log=io.StringIO())
+    roles = json.loads((tmp_path / "train_log.json").read_text())["roles"]
+    shards, workers = roles["replay"]["shards"], roles["workers"]
+    for k, shard in enumerate(shards):  # worker k writes to shard k only, and every message arrived
+        assert shard["messages"] == workers[k]["messages_sent"] > 0 and shard["dropped"] == {} and shard["gaps"] == 0
+        assert shard["samples_served"] > 0 and shard["priority_updates"] > 0 and shard["credits_published"] > 0, shard
+        assert (tmp_path / "replay" / f"shard_{k}" / "final" / "replay.json").is_file()
+    assert roles["replay"]["messages"] == sum(w["messages_sent"] for w in workers)
+    assert roles["learner"]["updates"] > 0 and (record.final_checkpoint / "policy.safetensors").is_file()
+    targets = json.loads((tmp_path / "prometheus_targets.json").read_text())
+    assert sorted(t["labels"]["role"] for t in targets) == ["driver", "learner", "replay", "replay", "worker", "worker"]
+
+
 def test_a_ray_run_resumes_from_its_checkpoint(embedded_ray, tmp_path):
     first = train_distributed(smoke("train.episodes=4", "train.eval_every=1000"), tmp_path)
     state = json.loads((first.final_checkpoint / "state.json").read_text())
