@@ -19,7 +19,8 @@ from distpatrol.launch.local import Schedule, TrainLog, open_log
 from distpatrol.launch.progress import Progress
 from distpatrol.launch.ray_backend import RayRoles, node_ip, start_ray, stop_ray, wait
 from distpatrol.launch.roles import (
-    PERIODIC_SNAPSHOT, env_facts, make_codec, make_keys, newest_replay_snapshots, open_transport, replay_dir, resume_replay,
+    PERIODIC_SNAPSHOT, env_facts, make_codec, make_keys, newest_replay_snapshots, open_transport, replay_dir, replay_stats,
+    resume_replay,
 )
 from distpatrol.launch.signals import StopRequest
 from distpatrol.launch.wiring import metrics_hosts, plan_connects
@@ -269,21 +270,6 @@ def accounted(replay: dict) -> int:
     """Transition messages the replay service has accounted for: taken in, dropped, in its restored snapshot, or missing (gaps)."""
     lost = replay["gaps"] - replay["restored_gaps"]
     return replay["messages"] + sum(replay["dropped"].values()) + replay["restored_messages"] + lost
-
-
-def replay_stats(shards: list[dict | None]) -> dict | None:
-    """The replay service's stats; with replay.shards >= 2, each shard's ("shards") and their counters summed
-    (drops by reason; the pid per shard only)."""
-    if len(shards) == 1:
-        return shards[0]
-    known = [s for s in shards if s is not None]
-    summed = {key: sum(s[key] for s in known) for key, value in (known[0] if known else {}).items()
-              if isinstance(value, int | float) and not isinstance(value, bool) and key != "pid"}
-    dropped: dict[str, int] = {}
-    for s in known:
-        for reason, count in s["dropped"].items():
-            dropped[reason] = dropped.get(reason, 0) + count
-    return {**summed, "dropped": dropped, "shards": shards}
 
 
 def _write_targets(out: Path, metrics: MetricsServer, roles: RayRoles) -> None:

@@ -27,6 +27,7 @@ from distpatrol.launch.roles import (
     make_learner_actor,
     make_replay_service,
     open_transport,
+    replay_stats,
     resume_replay,
     snapshot_replay,
 )
@@ -224,7 +225,7 @@ def train_local(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, e
             for server in metrics:
                 server.close()
             schedule.finish(save, snapshot)
-            schedule.write_log(replay=services[0].stats() if len(services) == 1 else [s.stats() for s in services])
+            schedule.write_log(replay=replay_stats([service.stats() for service in services]))
             transport.close()
     return record
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -159,6 +160,18 @@ def open_transport(cfg: ExperimentConfig, *, listen: list[str] = (), connect: li
     return ZenohTransport(
         mode=t.mode, listen=list(listen), connect=list(connect), shared_memory=t.shared_memory, tls=tls_files(cfg, role)
     )
+
+
+def replay_stats(shards: list[dict | None]) -> dict | None:
+    """The replay service's stats; with replay.shards >= 2, each shard's ("shards") and their counters summed
+    (drops by reason; the pid per shard only)."""
+    if len(shards) == 1:
+        return shards[0]
+    known = [s for s in shards if s is not None]
+    summed = {key: sum(s[key] for s in known) for key, value in (known[0] if known else {}).items()
+              if isinstance(value, int | float) and not isinstance(value, bool) and key != "pid"}
+    dropped = sum((Counter(s["dropped"]) for s in known), Counter())
+    return {**summed, "dropped": dict(dropped), "shards": shards}
 
 
 #: The replay snapshot the driver refreshes every train.replay_snapshot_every_s, under <run>/replay/ (of each shard).

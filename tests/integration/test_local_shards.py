@@ -26,8 +26,9 @@ def smoke(*overrides: str) -> ExperimentConfig:
 
 def test_two_shards_fill_serve_and_take_priorities_and_snapshot_each_in_its_folder(tmp_path):
     record = train_local(smoke("learner.steps=30"), tmp_path, log=io.StringIO())
-    shards = json.loads((tmp_path / "train_log.json").read_text())["replay"]
-    assert len(shards) == 2
+    replay = json.loads((tmp_path / "train_log.json").read_text())["replay"]
+    shards = replay["shards"]
+    assert len(shards) == 2 and replay["inserted"] == sum(s["inserted"] for s in shards)
     for stats in shards:
         assert stats["inserted"] > 0 and stats["samples_served"] > 0 and stats["priority_updates"] > 0, stats
         assert stats["dropped"] == {}

@@ -5,8 +5,8 @@ from __future__ import annotations
 from distpatrol.config.load import load_config
 from distpatrol.config.schema import ExperimentConfig
 from distpatrol.launch import hosted
-from distpatrol.launch.distributed import accounted, replay_stats
-from distpatrol.launch.roles import replay_dir, replay_snapshot_dir
+from distpatrol.launch.distributed import accounted
+from distpatrol.launch.roles import replay_dir, replay_snapshot_dir, replay_stats
 from distpatrol.launch.wiring import plan_listeners
 
 SHARDED = ["train.workers=3", "replay.shards=2"]
