@@ -8,7 +8,7 @@ import pytest
 from distpatrol.config.errors import ConfigError
 from distpatrol.config.load import load_config
 from distpatrol.config.schema import ExperimentConfig
-from distpatrol.launch.roles import env_facts, make_env_actor, make_learner_actor, make_replay_service
+from distpatrol.launch.roles import env_facts, make_env_actor, make_keys, make_learner_actor, make_replay_service
 from distpatrol.transport.loopback import LoopbackBus, LoopbackTransport
 
 OVERRIDES = ["replay.min_size=32", "learner.batch_size=16", "train.workers=3", "replay.shards=2"]
@@ -86,3 +86,21 @@ def test_a_bad_status_request_is_counted_and_answered_as_an_empty_shard(cfg):
     _, status = learner.codec.decode_status(services[0].serve_status(b"junk"))
     assert (status.size, status.mass, status.ready) == (0, 0.0, False)
     assert services[0].stats()["dropped"] == {"malformed": 1}
+
+
+def test_each_shard_shares_its_own_credits_among_its_own_workers():
+    cfg = load_config(ExperimentConfig, "configs/smoke.yaml", [
+        *OVERRIDES, "replay.samples_per_insert=1.0", "replay.error_buffer=64", "replay.min_size=16",
+    ])
+    transports, services, _, actors = _roles(cfg)
+    keys = make_keys(cfg).replay_shards(2)
+    headroom = cfg.replay.min_size + cfg.replay.error_buffer / cfg.replay.samples_per_insert
+    LoopbackTransport(transports[0].bus).publisher(keys[1].credits).put(services[1].credits())
+    assert [a.gate.share for a in actors] == [None, headroom, None]  # shard 1's only worker
+    LoopbackTransport(transports[0].bus).publisher(keys[0].credits).put(services[0].credits())
+    assert [a.gate.share for a in actors] == [headroom / 2, headroom, headroom / 2]  # shard 0 splits among 0 and 2
+    for _ in range(3):
+        for actor in actors:
+            actor.step()
+    for service in services:  # each limiter counts its own shard's inserts
+        assert service.buffer.limiter.inserted == service.stats()["ingested"] > 0
