@@ -58,7 +58,8 @@ def solve_tours(dist: np.ndarray, depots: np.ndarray, time_limit_s: float) -> li
 
     OR-Tools routing over the integer transit matrix `dist` * DISTANCE_SCALE with a distance
     dimension whose global span is penalised, improved by GUIDED_LOCAL_SEARCH for `time_limit_s`
-    seconds from `first_tours`. Any solution found counts (under a time limit the status is 2, not 1).
+    seconds from `first_tours`. Any solution found counts (under a time limit the status is 2, not 1); when the
+    search finds none in time (a busy machine, a short limit), the tours it started from are the answer.
     """
     matrix = np.rint(dist * DISTANCE_SCALE).astype(np.int64)
     depots = [int(d) for d in depots]
@@ -70,10 +71,10 @@ def solve_tours(dist: np.ndarray, depots: np.ndarray, time_limit_s: float) -> li
     routing.GetDimensionOrDie("Distance").SetGlobalSpanCostCoefficient(SPAN_COST)
     params = pywrapcp.DefaultRoutingSearchParameters()
     params.local_search_metaheuristic = routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH
-    params.time_limit.FromNanoseconds(int(time_limit_s * 1e9))
-    routing.CloseModelWithParameters(params)
+    routing.CloseModelWithParameters(params)  # no time limit yet: reading the starting tours must not run out of it
     first = routing.ReadAssignmentFromRoutes([t.tolist() for t in first_tours(dist, np.asarray(depots))], True)
-    solution = None if first is None else routing.SolveFromAssignmentWithParameters(first, params)
+    params.time_limit.FromNanoseconds(int(time_limit_s * 1e9))
+    solution = None if first is None else routing.SolveFromAssignmentWithParameters(first, params) or first
     if solution is None:
         raise RuntimeError(f"OR-Tools found no tours for {len(matrix)} nodes (routing status {routing.status()})")
     tours = []

@@ -56,6 +56,17 @@ def test_solver_respects_the_time_limit():
     assert sorted(np.concatenate([t[1:-1] for t in tours]).tolist() + list(depots)) == list(range(len(lattice.cells)))
 
 
+def test_a_search_that_finds_nothing_in_time_keeps_the_tours_it_started_from():
+    """With 1 ns to search, OR-Tools returns no solution of its own: the starting tours still cover the lattice."""
+    mask = _open_lake(32, 32)
+    env = make_env(mask, batch=1, n_agents=4)
+    lattice = build_lattice(env.moves, mask, (1, 1), 2)
+    depots = lattice.node_of[[1, 1, 29, 29], [1, 29, 1, 29]]
+    tours = solve_tours(lattice.dist, depots, 1e-9)
+    assert [t[0] for t in tours] == [t[-1] for t in tours] == depots.tolist()
+    assert sorted(np.concatenate([t[1:-1] for t in tours]).tolist() + list(depots)) == list(range(len(lattice.cells)))
+
+
 def test_agent_follows_its_route_in_order():
     """On an open lake a lone agent reaches its tour nodes in tour order, lap after lap."""
     env = make_env(_open_lake(10, 12), batch=1, n_agents=1, start_positions=((3, 3),), max_distance=200.0)
