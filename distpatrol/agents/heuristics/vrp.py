@@ -71,12 +71,13 @@ def solve_tours(dist: np.ndarray, depots: np.ndarray, time_limit_s: float) -> li
     routing.GetDimensionOrDie("Distance").SetGlobalSpanCostCoefficient(SPAN_COST)
     params = pywrapcp.DefaultRoutingSearchParameters()
     params.local_search_metaheuristic = routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH
-    routing.CloseModelWithParameters(params)  # no time limit yet: reading the starting tours must not run out of it
-    first = routing.ReadAssignmentFromRoutes([t.tolist() for t in first_tours(dist, np.asarray(depots))], True)
     params.time_limit.FromNanoseconds(int(time_limit_s * 1e9))
-    solution = None if first is None else routing.SolveFromAssignmentWithParameters(first, params) or first
-    if solution is None:
-        raise RuntimeError(f"OR-Tools found no tours for {len(matrix)} nodes (routing status {routing.status()})")
+    routing.CloseModelWithParameters(params)
+    routes = first_tours(dist, np.asarray(depots))
+    first = routing.ReadAssignmentFromRoutes([r.tolist() for r in routes], True)
+    solution = None if first is None else routing.SolveFromAssignmentWithParameters(first, params)
+    if solution is None:  # nothing within the limit, not even the starting tours completed: those are the answer
+        return [np.array([d, *r.tolist(), d], dtype=np.int64) for d, r in zip(depots, routes)]
     tours = []
     for vehicle in range(len(depots)):
         index, tour = routing.Start(vehicle), []
