@@ -77,7 +77,9 @@ class _Kill:
         timed_out = learner["dropped"].get("timeout", 0) > self.before["timeouts"]  # with shards: one of them is silent
         if self.detected_s is None and (victim["pid"] != self.killed_pid or learner.get("replay_unreachable_s", 0) > 0
                                         or timed_out):
-            self.detected_s = since
+            # the driver restarts a crashed role before this hook sees the poll: when it saw the crash, if it did
+            seen = stats["driver"].get("role_crash_seen_s")
+            self.detected_s = seen - self.killed_s if seen is not None and seen >= self.killed_s else since
         if self.back_s is None:
             # back once the driver has restarted it (and restored it): a poll may meet the new process before that
             if victim["pid"] != self.killed_pid and self.restarts["role_restarts"] > self.restarts_at_kill:

@@ -107,6 +107,8 @@ class _Driver:
         """The roles' latest stats ("replay", "learner", "workers") and the driver's own ("driver")."""
         self.snapshot: dict = {}
         """The last replay snapshot's figures."""
+        self.crash_seen_s: float | None = None
+        """Seconds into the run at which the driver last saw a replay service or the learner crashed."""
 
     def start(self, config_text: str, resume: Path | None, evaluate) -> None:
         """Place the roles, resume them from the checkpoint `resume`, open the driver's transport and metrics, start the loops."""
@@ -156,6 +158,7 @@ class _Driver:
         failed = self.roles.failed()
         for role in failed:
             role.restarts += 1
+            self.crash_seen_s = time.monotonic() - self.began
             print(f"[train] {role.name} {role.ident} crashed and is being restarted ({role.restarts})", file=self.log)
             self.roles.refresh(role)
             if role.name == "replay":
@@ -193,6 +196,7 @@ class _Driver:
         stats["driver"] = record.driver_stats(
             policy_lag=lag, worker_restarts=sum(w.restarts for w in roles.workers),
             role_restarts=sum(replay.restarts for replay in roles.replays) + roles.learner.restarts,
+            **({"role_crash_seen_s": self.crash_seen_s} if self.crash_seen_s is not None else {}),
             **({"replay_snapshot_s": snapshot["seconds"], "replay_snapshot_held_s": snapshot["held_s"],
                 "replay_snapshot_bytes": snapshot["bytes"]} if snapshot else {}),
         )

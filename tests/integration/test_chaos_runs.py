@@ -56,7 +56,8 @@ def test_a_killed_replay_service_comes_back_from_its_snapshot_and_every_message_
 @pytest.mark.long  # two minutes on a slow day: after the default run (make test-long)
 def test_a_killed_replay_shard_comes_back_while_the_other_keeps_serving(tmp_path):
     cfg = smoke("train.workers=2", "replay.shards=2", "ray.replay_cpus=0.125")
-    result = chaos_role_kill(cfg, tmp_path, role="replay", kill_at_s=8.0, after_s=16.0, snapshot_every_s=3.0)
+    # five actors on two cores: the restarted shard may take 20 s to answer, and the run must go on past that
+    result = chaos_role_kill(cfg, tmp_path, role="replay", kill_at_s=8.0, after_s=40.0, snapshot_every_s=3.0)
     assert result["back_s"] is not None and result["learner_updates_while_down"] > 0, result
     assert result["accounted_exactly"] and result["duplicates"] == 0, result
     assert result["within_budgets"] and result["passed"], result

@@ -70,4 +70,4 @@ def test_table9_train_retrains_its_three_models_and_evaluates_them(tmp_path, mon
     assert summary["specs"]["DRL + VAE"] == str(folder / "algae-vae" / "p")
     assert summary["specs"]["DRL + Myopic"] == str(folder / "algae-myopic" / "p")
     assert Path(summary["specs"]["DRL + VAE"]).is_dir() and set(figures["scores"]) == {
-        "DRL + Myopic", "DRL + VAE", "Greedy + VAE", "Greedy + Myopic"}
+        "DRL + Myopic", "DRL + VAE", "Greedy + VAE", "Greedy + Myopic", "VRP + VAE", "NRPP + VAE", "Lawnmower + VAE"}
