@@ -168,6 +168,9 @@ class AgentConfig:
     """Fraction of the training episodes over which epsilon decays (authors' code: 0.5)."""
     epsilon_schedule: str = param("linear", choices=("linear", "exponential"))
     """Shape of the per-episode epsilon decay."""
+    init_weights: str = ""
+    """Policy weights the Q-network starts from (a policy file, a run folder or pretrained:NAME) to fine-tune them;
+    empty: a random initialisation. A resumed run starts from its checkpoint instead."""
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ import torch
 from distpatrol.actors.env_actor import EnvActor
 from distpatrol.actors.worker import EnvWorker
 from distpatrol.agents.dqn.networks import DuelingQNetwork
-from distpatrol.agents.dqn.policy import QPolicy
+from distpatrol.agents.dqn.policy import QPolicy, starting_network
 from distpatrol.config.schema import ExperimentConfig
 from distpatrol.importance.trainer import VAEHyper
 from distpatrol.launch.envs import make_vec_env
@@ -117,12 +117,22 @@ def make_learner_actor(cfg: ExperimentConfig, transport, *, prefetch: int, facts
         config=cfg.learner, preset=cfg.agent.network, input_shape=facts.planes,
         navigation=facts.navigation, layout=cfg.env.observation, seed=cfg.run.seed,
     )
+    if (start := initial_network(cfg, facts)) is not None:
+        learner.start_from(start)
     return LearnerActor(
         learner, make_codec(cfg, facts), make_keys(cfg), transport, replay=cfg.replay,
         total_episodes=cfg.train.episodes, weights_every=cfg.train.weights_every, prefetch=prefetch,
         timeout_s=cfg.transport.sample_timeout_s, vae=make_online_vae(cfg, facts, learner.device) if cfg.vae.online else None,
         seed=cfg.run.seed,
     )
+
+
+def initial_network(cfg: ExperimentConfig, facts: EnvFacts) -> DuelingQNetwork | None:
+    """The network agent.init_weights names, checked against the one this run trains; None without agent.init_weights."""
+    if not cfg.agent.init_weights:
+        return None
+    return starting_network(cfg.agent.init_weights, preset=cfg.agent.network, input_shape=facts.planes,
+                            layout=cfg.env.observation)
 
 
 def make_online_vae(cfg: ExperimentConfig, facts: EnvFacts, device: torch.device) -> OnlineVAE:

@@ -16,6 +16,7 @@ from distpatrol.evaluation.runner import run_paired
 from distpatrol.launch.envs import make_vec_env
 from distpatrol.launch.evaluate import evaluate
 from distpatrol.launch.local import TrainLog, train_local
+from distpatrol.launch.roles import env_facts, initial_network
 from distpatrol.viz.training import render_training
 
 #: Planners every training report compares with.
@@ -40,6 +41,8 @@ def greedy_evaluation(cfg: ExperimentConfig, net) -> dict:
 
 def train(cfg: ExperimentConfig, out: Path, *, log: TextIO = sys.stderr, resume: Path | None = None) -> Path:
     """Train (backend local or ray), evaluate the final policy against the planners, write report.md; returns its path."""
+    if resume is None:
+        initial_network(cfg, env_facts(cfg))  # a wrong agent.init_weights stops here, before any role starts
     if cfg.backend == "ray":
         from distpatrol.launch.distributed import train_distributed
 

@@ -93,6 +93,12 @@ class Learner:
                 self._copy_target()
                 self.next_copy_episode += self.config.target_period
 
+    def start_from(self, net: torch.nn.Module) -> None:
+        """Begin from `net`'s weights (fine-tuning): the online and the target network both take them."""
+        weights = net.state_dict()
+        self.online.load_state_dict(weights)
+        self.target.load_state_dict(weights)
+
     def get_weights(self) -> WeightsMsg:
         """The online weights with a new version number."""
         self.version += 1

@@ -66,6 +66,21 @@ class QPolicy:
         return env.consensus(values).actions
 
 
+def starting_network(spec: str, *, preset: str, input_shape: tuple[int, int, int], layout: str) -> DuelingQNetwork:
+    """The network of agent.init_weights `spec`, on the CPU, checked to be the run's network (preset, planes, layout)."""
+    try:
+        net, meta = load_network(find_policy_file(resolve_weights(spec, "policy")), torch.device("cpu"))
+    except MissingFileError as error:
+        raise MissingFileError(f"agent.init_weights: {error}") from None
+    found = (net.preset, tuple(net.input_shape), meta.get("layout", layout))
+    if found != (preset, tuple(input_shape), layout):
+        raise InputError(
+            f"agent.init_weights: {spec} holds a {found[0]} network on {found[2]} planes {found[1]}; "
+            f"this run trains a {preset} network on {layout} planes {tuple(input_shape)}"
+        )
+    return net
+
+
 def find_policy_file(path: Path) -> Path:
     """The policy file of a checkpoint folder, of a run folder's latest checkpoint, or the file itself."""
     if path.is_file():
