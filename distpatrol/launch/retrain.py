@@ -22,7 +22,8 @@ def retrain(vaes: list[str], policies: list[str], out: Path, log: TextIO | None 
     """Spec -> the retrained weights (a VAE-UNet's file, a policy's run folder), the VAE-UNets first.
 
     Each model's recorded steps run as they were, except that every output folder moves under `out`/NAME, a later
-    argument naming an old output names the new one, and a policy trained with a retrained VAE-UNet takes the new one.
+    argument naming an old output or a path in it (bare or as an override's value) names the new one, and a policy
+    trained with a retrained VAE-UNet takes the new one.
     """
     trained: dict[str, str] = {}
     for kind, specs in (("vae", vaes), ("policy", policies)):
@@ -73,9 +74,18 @@ def _moved(argv: list[str], folder: Path, moved: dict[str, str], trained: dict[s
         if i and argv[i - 1] in OUTPUT_OPTIONS:
             moved[word] = str(folder / Path(word).name)
             word = moved[word]
-        elif word in moved:
-            word = moved[word]
         elif word.startswith(WEIGHTS_KEY) and word[len(WEIGHTS_KEY):] in trained:
             word = WEIGHTS_KEY + trained[word[len(WEIGHTS_KEY):]]
+        else:  # a path in an earlier output, bare or as an override's value (agent.init_weights=runs/a/checkpoints/final)
+            key, eq, value = word.rpartition("=")
+            word = key + eq + _inside_moved(value, moved)
         new.append(word)
     return new
+
+
+def _inside_moved(path: str, moved: dict[str, str]) -> str:
+    """`path` in the new folder of the earlier output it lies in (the output itself or below it); else unchanged."""
+    for old, new in moved.items():
+        if path == old or path.startswith(old.rstrip("/") + "/"):
+            return new + path[len(old):]
+    return path

@@ -25,6 +25,20 @@ def test_a_recorded_command_writes_under_the_run_and_takes_the_retrained_vae(tmp
     assert moved == {"runs/d": str(tmp_path / "x" / "d"), "runs/v": str(tmp_path / "x" / "v")}
 
 
+def test_a_fine_tune_chain_starts_each_step_from_the_moved_output_of_the_one_before(tmp_path):
+    from distpatrol.launch.retrain import _moved, recorded_steps
+
+    steps = recorded_steps("pretrained:x", "distpatrol train -o runs/train/a train.episodes=5 && distpatrol train -o "
+                                           "runs/train/a-ft agent.init_weights=runs/train/a/checkpoints/final "
+                                           "run.name=runs/train/ab")
+    moved = {}
+    first, second = (_moved(s, tmp_path / "x", moved, {}) for s in steps)
+    assert first == ["train", "-o", str(tmp_path / "x" / "a"), "train.episodes=5"]
+    # a folder whose name only starts like an earlier output's is not inside it
+    assert second == ["train", "-o", str(tmp_path / "x" / "a-ft"),
+                      f"agent.init_weights={tmp_path / 'x' / 'a' / 'checkpoints' / 'final'}", "run.name=runs/train/ab"]
+
+
 @pytest.mark.parametrize("command", ["python train.py -o runs/x", "distpatrol evaluate --policy greedy", ""])
 def test_a_command_that_is_not_distpatrol_steps_with_outputs_is_refused(command):
     from distpatrol.launch.retrain import recorded_steps
