@@ -312,6 +312,10 @@ class RayConfig:
     """Placement-group strategy of the roles' bundles."""
     max_restarts: int = param(-1, ge=-1)
     """Times Ray restarts a crashed role (-1: without limit); a restarted replay service or learner reloads its newest snapshot or checkpoint."""
+    worker_resource: str = ""
+    """Ray custom resource each env worker's bundle asks a little of, so that workers go to nodes started with it (`ray start --resources '{"NAME": 1}'`); empty: any node."""
+    learner_resource: str = ""
+    """Likewise for the learner's and the replay shards' bundles; empty: any node."""
 
 
 @dataclass(frozen=True)

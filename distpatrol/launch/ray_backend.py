@@ -20,7 +20,7 @@ from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy  # n
 from distpatrol.config.load import parse_config  # noqa: E402
 from distpatrol.config.schema import ExperimentConfig  # noqa: E402
 from distpatrol.launch.hosted import HOSTED, HostedLearner, HostedReplay, HostedRole, HostedWorker  # noqa: E402
-from distpatrol.launch.wiring import LISTENING, plan_connects, plan_listeners  # noqa: E402
+from distpatrol.launch.wiring import LISTENING, plan_connects, plan_listeners, role_bundles  # noqa: E402
 
 
 def start_ray(cfg: ExperimentConfig, run_dir: Path) -> bool:
@@ -134,7 +134,8 @@ class RemoteRole:
 
 class RayRoles:
     """Places the replay shards (replay.shards, one replay service by default), the learner and the env workers as Ray
-    actors in one placement group.
+    actors in one placement group (wiring.role_bundles: ray.learner_resource and ray.worker_resource, when set,
+    put the replay shards and the learner, and the workers, on the nodes started with those custom resources).
 
     Each role binds on its own node and reports its endpoints from `describe()`: the replay shards are
     placed and ready first, the learner dials what it reported, and the workers dial both
@@ -144,10 +145,7 @@ class RayRoles:
     def __init__(self, cfg: ExperimentConfig, config_text: str):
         r = cfg.ray
         shards = cfg.replay.shards
-        bundles = [{"CPU": r.replay_cpus} for _ in range(shards)]
-        bundles += [{"CPU": r.learner_cpus, **({"GPU": r.learner_gpus} if r.learner_gpus else {})}]
-        bundles += [{"CPU": r.worker_cpus} for _ in range(cfg.train.workers)]
-        self.group = placement_group(bundles, strategy=r.placement)
+        self.group = placement_group(role_bundles(cfg), strategy=r.placement)
         ray.get(self.group.ready(), timeout=60)
 
         self.reported: dict[str, list[str]] = {}

@@ -89,3 +89,27 @@ def metrics_hosts(cfg: ExperimentConfig, node_ip: str = LOCAL_NODE) -> tuple[str
     """(address a role's metrics endpoint binds, address prometheus_targets.json lists for it)."""
     host = cfg.metrics.host
     return bind_host(host, node_ip).strip("[]"), reachable_host(host, node_ip)
+
+
+#: How much of ray.worker_resource / ray.learner_resource each bundle asks for: a node started with {"NAME": 1} holds
+#: a thousand bundles of that kind (Ray counts custom resources to 1e-4).
+PLACEMENT_UNIT = 0.001
+
+
+def role_bundles(cfg: ExperimentConfig) -> list[dict[str, float]]:
+    """The placement-group bundles of backend ray, in placement order: the replay shards, the learner, the workers.
+
+    Each asks for its role's CPUs (the learner also for its GPUs) and, when ray.learner_resource
+    (replay shards and learner) or ray.worker_resource (workers) names a custom resource, for
+    PLACEMENT_UNIT of it, so that Ray puts it on a node started with that resource.
+    """
+    r = cfg.ray
+
+    def tagged(resources: dict[str, float], name: str) -> dict[str, float]:
+        return {**resources, name: PLACEMENT_UNIT} if name else resources
+
+    bundles = [tagged({"CPU": r.replay_cpus}, r.learner_resource) for _ in range(cfg.replay.shards)]
+    learner = {"CPU": r.learner_cpus, **({"GPU": r.learner_gpus} if r.learner_gpus else {})}
+    bundles.append(tagged(learner, r.learner_resource))
+    bundles += [tagged({"CPU": r.worker_cpus}, r.worker_resource) for _ in range(cfg.train.workers)]
+    return bundles
