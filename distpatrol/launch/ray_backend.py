@@ -154,8 +154,9 @@ class RayRoles:
             bundle = PlacementGroupSchedulingStrategy(self.group, placement_group_bundle_index=index)
             # A listener's endpoints are planned on its bundle's node before it starts, so that a
             # restarted actor (same bundle, same node) binds the same ones and its peers reconnect.
+            # In client mode nobody listens: no planning task (its worker process takes a while to start).
             listen = None
-            if name in LISTENING:
+            if name in LISTENING and cfg.transport.mode != "client":
                 plan = ray.remote(_plan_listeners).options(num_cpus=0.001, scheduling_strategy=bundle)
                 listen = ray.get(plan.remote(config_text, name, ident), timeout=60)
             handle = ACTORS[name].options(
