@@ -18,7 +18,11 @@ they apply weights again and the learner went on updating throughout. `ray job s
 run (SIGTERM: the driver stops the workers and writes its final checkpoint and train_log.json).
 
 Every Ray process of a node runs in the session `ray start` led (as in test_ray_jobs.py), so
-each node is stopped by its session's ids, never with `ray stop`.
+each node is stopped by its session's ids, never with `ray stop`. Nothing new listens in this
+test's own namespace. Inside the two namespaces (lo and the veth only) Ray 2.61 binds its GCS,
+raylet, core workers and autoscaler metrics to the wildcard address, as it does for any node
+address other than 127.0.0.1; distpatrol's router and metrics endpoints bind the node's address.
+About five minutes on two busy cores: most of it Ray and the roles' processes starting.
 """
 
 from __future__ import annotations
@@ -68,7 +72,7 @@ STOP_S = 90.0  # `ray job stop` until the job has ended
 
 
 def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess:
-    done = subprocess.run(["ip", *args], capture_output=True, text=True, timeout=30)
+    done = subprocess.run(["ip", *args], capture_output=True, text=True, timeout=30, check=False)
     if check and done.returncode != 0:
         raise RuntimeError(f"ip {' '.join(args)}: {done.stderr.strip()}")
     return done
@@ -381,27 +385,29 @@ def cluster(netns, non_loopback_listeners, tmp_path):
 # --- the run -------------------------------------------------------------------------------------
 
 
-METRIC = re.compile(r'^(distpatrol_\w+)\{role="(\w+)",id="(\d+)"\} (\S+)$', re.M)
+#: A series of one role (labels id and role only: not the per-reason drop counters) and its value.
+METRIC = re.compile(r'^(distpatrol_\w+)\{id="\d+",role="\w+"\} (\S+)$', re.MULTILINE)
 
 
-def _counters(cluster: Cluster, run: Path) -> dict[str, dict] | None:
-    """{"learner": {...}, "replay": {...}, "worker0": {...}, ...}: each role's distpatrol_* series from its metrics
-    endpoint (None until the targets file lists every role and each answers)."""
+def _counters(cluster: Cluster, run: Path, roles: tuple[str, ...] | None = None) -> dict[str, dict] | None:
+    """{"driver": {...}, "learner": {...}, "replay": {...}, "worker0": {...}, ...}: each role's distpatrol_* series
+    from its metrics endpoint (None until the targets file lists every role of `roles`, default all, and each answers)."""
     try:
         groups = json.loads((run / "prometheus_targets.json").read_text())
     except (OSError, ValueError):
         return None
     targets = {f"{g['labels']['role']}{g['labels']['id'] if g['labels']['role'] == 'worker' else ''}": g["targets"][0]
                for g in groups}
-    if not {"replay", "learner", *(f"worker{w}" for w in range(WORKERS))} <= set(targets):
+    wanted = set(roles or ("driver", "replay", "learner", *(f"worker{w}" for w in range(WORKERS))))
+    if not wanted <= set(targets):
         return None
-    names = sorted(targets)
+    names = sorted(wanted)
     pages = cluster.fetch([f"http://{targets[n]}/metrics" for n in names])
     if any(code != 200 for code, _ in pages):
         return None
     out = {}
     for name, (_, text) in zip(names, pages, strict=True):
-        out[name] = {series: float(value) for series, _, _, value in METRIC.findall(text)}
+        out[name] = {series: float(value) for series, value in METRIC.findall(text)}
         out[name]["address"] = targets[name]
     return out
 
@@ -460,6 +466,13 @@ def test_distpatrol_train_runs_across_two_ray_nodes_and_the_worker_node_comes_ba
     _until("the head sees the worker node dead",
            lambda: not any(n["node_ip"] == WORKER_IP for n in cluster.nodes()), NODE_DEATH_S, logs, every_s=1.0)
     alive()
+
+    def learner_on(than: float):
+        counters = _counters(cluster, run, ("learner",))
+        return counters is not None and counters["learner"]["distpatrol_learner_updates_total"] > than
+
+    updates_at_kill = first["learner"]["distpatrol_learner_updates_total"]
+    _until("the learner updating with every worker down", lambda: learner_on(updates_at_kill), NODE_DEATH_S, logs)
     _start_worker_node(cluster)
 
     def back() -> dict | None:
@@ -470,7 +483,8 @@ def test_distpatrol_train_runs_across_two_ray_nodes_and_the_worker_node_comes_ba
         workers = [counters[f"worker{w}"] for w in range(WORKERS)]
         moved = all(w["address"] != first[f"worker{i}"]["address"] for i, w in enumerate(workers))  # new processes
         applied = all(w.get("distpatrol_weights_applied_total", 0) > 0 for w in workers)
-        return counters if moved and applied else None
+        restarted = counters["driver"].get("distpatrol_worker_restarts_total") == WORKERS
+        return counters if moved and applied and restarted else None
 
     again = _until("both workers placed again on the new worker node and on the learner's weights", back, BACK_S, logs)
     assert all(again[f"worker{w}"]["address"].startswith(f"{WORKER_IP}:") for w in range(WORKERS)), again
@@ -484,7 +498,8 @@ def test_distpatrol_train_runs_across_two_ray_nodes_and_the_worker_node_comes_ba
     assert (run / "train_log.json").is_file(), f"no train_log.json\n{logs()}"
     log = json.loads((run / "train_log.json").read_text())
     roles = log["roles"]
-    assert roles["driver"]["worker_restarts"] == WORKERS and roles["driver"]["role_restarts"] == 0, roles["driver"]
+    assert again["driver"]["distpatrol_role_restarts_total"] == 0, again["driver"]  # replay and learner never crashed
+    assert "[train] stopped by SIGTERM" in cluster.job_logs(job_id), logs()  # it checkpointed, and skipped the evaluation
     assert roles["learner"]["updates"] > again["learner"]["distpatrol_learner_updates_total"], roles["learner"]
     replay = roles["replay"]
     # a restarted worker numbers its messages from 0 again: what its killed process had in flight is lost
