@@ -228,7 +228,7 @@ class _Driver:
         for worker in roles.workers:  # stop stepping, but keep the sessions open until replay has everything
             worker.call(HostedWorker.stop)
         wait([w.running for w in roles.workers if w.running is not None], timeout=60)
-        self.stats = _settle(roles)
+        self.stats = _settle(roles) | {"driver": self.stats.get("driver", {})}  # the log keeps the driver's last figures
         self.schedule.finish(lambda folder: roles.learner.call(HostedLearner.save, folder, self._counters()), self._replay_snapshot)
 
     def close(self) -> None:

@@ -112,6 +112,7 @@ def test_a_smoke_run_trains_and_every_message_is_accounted_for(embedded_ray, tmp
     assert replay["gaps"] == 0 and replay["dropped"] == {}
     assert roles["learner"]["updates"] > 0 and roles["learner"]["weights_published"] >= 1
     assert all(w["weights_applied"] >= 1 for w in roles["workers"])
+    assert roles["driver"]["worker_restarts"] == 0 and roles["driver"]["episodes"] >= cfg.train.episodes
     # inserts never led the samples by more than the error buffer and a step of each worker (leaving out the
     # ones excused while the learner, on a busy machine, asked for nothing past replay.learner_timeout_s)
     step = cfg.env.batch * cfg.env.n_agents
